@@ -1,0 +1,9 @@
+"""Builtin scenes: one module per scene, each with `build(dim=..., **params) -> Scene` and a
+one-line SUMMARY. Installed as `taichi_sheets.demos` (see pyproject.toml)."""
+from importlib import import_module
+
+BUILTIN = {"hydrostatic": "hydrostatic", "dam-break": "dam_break", "drop": "drop"}
+
+
+def module(name: str):
+    return import_module(f"{__name__}.{BUILTIN[name]}")

@@ -1,0 +1,21 @@
+"""A drop falls into a pool: the seed of the crown splash."""
+from taichi_sheets.scene import LiquidBody, Scene
+from taichi_sheets.shapes import Box, Sphere
+
+SUMMARY = "a water drop falls into a pool (the seed of the crown splash)"
+
+
+def build(dim: int = 3, size: float = 0.1, pool_depth: float = 0.3, radius: float = 0.12,
+          height: float = 0.6, speed: float = 1.0) -> Scene:
+    """Cube of side `size` (m); pool, drop radius and drop centre height as fractions of it;
+    the drop starts moving down at `speed` (m/s)."""
+    L = size
+    ext = (L, L) if dim == 2 else (L, L, L)
+    c = (0.5 * L, height * L) if dim == 2 else (0.5 * L, height * L, 0.5 * L)
+    pool_hi = (L, pool_depth * L) if dim == 2 else (L, pool_depth * L, L)
+    v = (0.0, -speed) if dim == 2 else (0.0, -speed, 0.0)
+    return Scene("drop", dim, ext,
+                 liquids=[LiquidBody(Box((0.0,) * dim, pool_hi)), LiquidBody(Sphere(c, radius * L), v)],
+                 res=64, frames=48, fps=48, description=SUMMARY,
+                 params=dict(size=size, pool_depth=pool_depth, radius=radius, height=height, speed=speed),
+                 camera=dict(target=(0.5 * L, 0.3 * L, 0.5 * L)))

@@ -1,0 +1,38 @@
+"""Particle advection (SPEC §1.12): midpoint RK2 through the grid velocity averaged over the substep
+(trapezoidal in time: ½(u_old + u_new), so a constant acceleration such as free fall is integrated
+exactly; u_new alone overshoots ½gt² by g·dt·t/2), then push-out from colliders
+along their distance's gradient and clamping at the domain walls."""
+import taichi as ti
+
+from .funcs import ivec3, sample_nodes, sample_velocity
+
+
+@ti.kernel
+def _advect(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti.i32, u: ti.types.ndarray(),
+            u_old: ti.types.ndarray(), solid_phi: ti.types.ndarray(), dx: ti.f32, res: ivec3, dt: ti.f32, margin: ti.f32):
+    for p in range(n):
+        x0 = x[p]
+        v0 = 0.5 * (sample_velocity(dim, u, x0, dx, res) + sample_velocity(dim, u_old, x0, dx, res))
+        x1 = x0 + 0.5 * dt * v0
+        v1 = 0.5 * (sample_velocity(dim, u, x1, dx, res) + sample_velocity(dim, u_old, x1, dx, res))
+        xn = x0 + dt * v1
+        phi, grad = sample_nodes(dim, solid_phi, xn, dx, res)
+        if phi < margin:
+            nrm = grad.normalized(1e-12)
+            xn += (margin - phi) * nrm
+            vn = v[p].dot(nrm)
+            if vn < 0.0:  # stop moving into the wall; keep the tangential (free-slip) part
+                v[p] -= vn * nrm
+        for a in ti.static(range(dim)):  # the domain walls: free-slip planes
+            hi = res[a] * dx - margin
+            if xn[a] < margin:
+                xn[a] = margin
+                v[p][a] = ti.max(v[p][a], 0.0)
+            elif xn[a] > hi:
+                xn[a] = hi
+                v[p][a] = ti.min(v[p][a], 0.0)
+        x[p] = xn
+
+
+def advect(p, grid, dt: float) -> None:
+    _advect(grid.dim, p.x, p.v, p.n, grid.u, grid.u_old, grid.solid_phi, grid.dx, grid.res3, dt, 0.1 * grid.dx)

@@ -1,0 +1,79 @@
+"""Taichi start-up: one explicit, printed choice of backend per process, never at import time.
+
+SPEC §9: `ti.init(arch=ti.gpu)` without CUDA silently picks a software Vulkan device, so the arch is
+resolved by name and the one that runs is reported. The offline cache makes re-runs compile in
+~0.4 s; `cfg_optimization=False` halves compile time with no runtime change.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+from .errors import ConfigError
+
+ARCHS = ("cpu", "gpu", "cuda", "vulkan")
+_current: str | None = None
+
+
+def _cuda_available() -> bool:
+    import taichi as ti
+    try:
+        from taichi._lib import core as _ti_core  # noqa: PLC0415
+        return bool(_ti_core.with_cuda()) and _probe(ti.cuda)
+    except Exception:  # pragma: no cover - depends on the machine
+        return False
+
+
+def _probe(arch) -> bool:
+    """A throwaway init tells whether a device really answers (a driver may be missing)."""
+    import taichi as ti
+    try:
+        ti.init(arch=arch, offline_cache=True, log_level=ti.ERROR)
+        ok = ti.lang.impl.current_cfg().arch == arch
+        ti.reset()
+        return ok
+    except Exception:  # pragma: no cover
+        return False
+
+
+def init(arch: str = "cpu", *, debug: bool = False, quiet: bool = False) -> str:
+    """Initialise Taichi once for this process and return the arch that runs ("cpu", "cuda", ...).
+
+    "gpu" means CUDA if present, else Vulkan if it is a real device, else an error (never a silent
+    software device)."""
+    import taichi as ti
+    global _current
+    if arch not in ARCHS:
+        raise ConfigError(f"--arch {arch!r} is not known: valid values are {', '.join(ARCHS)}")
+    if _current is not None:
+        want = _current if arch == "gpu" and _current in ("cuda", "vulkan") else arch
+        if want != _current:
+            raise ConfigError(f"Taichi already runs on {_current}; one process uses one arch")
+        return _current
+    resolved = arch
+    if arch == "gpu":
+        if _cuda_available():
+            resolved = "cuda"
+        else:
+            raise ConfigError("--arch gpu: no CUDA device was found on this machine "
+                              "(valid: cpu, or gpu/cuda where CUDA exists, vulkan for a Vulkan GPU)")
+    cache = os.environ.get("TAICHI_SHEETS_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "taichi-sheets"))
+    ti.init(arch=ti.cpu if resolved == "cpu" else getattr(ti, resolved), unrolling_limit=0,
+            default_fp=ti.f32, default_ip=ti.i32, offline_cache=True, offline_cache_file_path=cache,
+            cfg_optimization=False, debug=debug, log_level=ti.WARN)
+    if resolved == "vulkan" and "llvmpipe" in str(getattr(ti.lang.impl.get_runtime(), "prog", "")).lower():
+        raise ConfigError("--arch vulkan found only a software device (llvmpipe); use --arch cpu")
+    _current = resolved
+    if not quiet:
+        print(f"taichi-sheets: running on Taichi {resolved} backend", file=sys.stderr)
+    return resolved
+
+
+def current() -> str | None:
+    return _current
+
+
+def uses_atomics() -> bool:
+    """GPU scatters use atomics over sorted particles; the CPU uses the two-colour slab scatter
+    (SPEC §9: 160 ms with atomics vs 16 ms as slabs, 1 M particles)."""
+    return _current not in (None, "cpu")

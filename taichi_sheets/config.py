@@ -1,0 +1,176 @@
+"""Solver parameters: frozen dataclasses in SI units with the paper's defaults, validated on creation.
+
+Every field carries its unit, its valid range and a one-line meaning, so that a bad value (from a
+scene file or `--set KEY=VALUE`) is reported as one line naming the key and its range (SPEC §7).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from .errors import ConfigError
+
+
+def param(default, lo=None, hi=None, *, unit: str = "", doc: str = "", lo_open: bool = False,
+          hi_open: bool = False, choices: tuple | None = None):
+    """A dataclass field with its unit, meaning and valid range [lo, hi] (open where marked)."""
+    return field(default=default, metadata=dict(lo=lo, hi=hi, unit=unit, doc=doc, lo_open=lo_open,
+                                                hi_open=hi_open, choices=choices))
+
+
+def range_text(meta: dict) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(str(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "(" if meta.get("lo_open") else "["
+    right = ")" if meta.get("hi_open") else "]"
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    if lo is None and hi is None:
+        return "any finite value"
+    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}{unit}"
+
+
+def check_value(key: str, value: Any, meta: dict) -> None:
+    """Raise ConfigError unless `value` lies in the field's range (booleans and strings by choice)."""
+    choices = meta.get("choices")
+    if choices is not None:
+        if value not in choices:
+            raise ConfigError(f"{key} = {value!r} is not valid: {range_text(meta)}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if not math.isfinite(value):
+        raise ConfigError(f"{key} = {value!r} is not finite: valid range {range_text(meta)}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad = (lo is not None and (value < lo or (meta.get("lo_open") and value == lo))) or \
+          (hi is not None and (value > hi or (meta.get("hi_open") and value == hi)))
+    if bad:
+        raise ConfigError(f"{key} = {value!r} is out of range: valid range {range_text(meta)}")
+
+
+class Validated:
+    """Mixin: check every field's range after construction; nested configs check themselves."""
+    prefix = ""
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Validated):
+                continue
+            if f.type in ("int",) and not isinstance(v, bool) and isinstance(v, float) and v.is_integer():
+                object.__setattr__(self, f.name, int(v))
+                v = int(v)
+            check_value(self.prefix + f.name, v, f.metadata)
+
+
+@dataclass(frozen=True)
+class PressureParams(Validated):
+    """Pressure projection (SPEC §1.9): ghost-fluid free surface, fractional solid faces, MGPCG."""
+    prefix = "pressure."
+    tol: float = param(1e-6, 0.0, 1e-1, lo_open=True, unit="× max|u|",
+                       doc="stop CG when max|Δx·div u| in liquid cells is below tol·max|u|")
+    max_iters: int = param(400, 1, 100000, doc="CG iteration limit; reaching it is reported in stats")
+    theta_min: float = param(0.01, 0.0, 0.5, lo_open=True,
+                             doc="smallest ghost-fluid surface fraction θ (keeps 1/θ bounded)")
+    mg_smooth: int = param(2, 1, 20, doc="damped-Jacobi sweeps before and after each coarse correction")
+    mg_coarse_smooth: int = param(30, 1, 1000, doc="Jacobi sweeps on the coarsest multigrid level")
+    mg_omega: float = param(0.67, 0.0, 1.0, lo_open=True, doc="Jacobi damping factor")
+    volume_correction: bool = param(True, choices=(True, False),
+                                    doc="PI control of the liquid volume (SPEC §1.9)")
+    multigrid: bool = param(True, choices=(True, False),
+                            doc="multigrid preconditioner (false: Jacobi-preconditioned CG)")
+
+
+@dataclass(frozen=True)
+class SolverParams(Validated):
+    """One FLIP/PIC liquid solver, SPEC §1; defaults are the paper's and the reference program's."""
+    cfl: float = param(1.0, 0.0, 10.0, lo_open=True, unit="cells per substep",
+                       doc="largest particle displacement per substep")
+    flip_alpha: float = param(0.95, 0.0, 1.0, doc="FLIP fraction α of Ando Eq. 16 (0 = PIC)")
+    p2g_support: float = param(1.4, 0.5, 2.0, unit="Δx", doc="sharp-kernel support of P2G (Ando Eq. 11)")
+    alpha_liquid: float = param(0.2, 0.0, 1.0, lo_open=True,
+                                doc="α_L: liquid-cell mass threshold as a fraction of a full cell (Eq. 15)")
+    gravity: float = param(9.81, 0.0, 1000.0, unit="m/s²", doc="gravity magnitude along -y")
+    jitter: float = param(0.0, 0.0, 0.5, unit="d0", doc="random offset of seeded particles")
+    extrapolation_layers: int = param(4, 1, 32, unit="cells", doc="velocity extrapolation depth into air")
+    max_substeps: int = param(2000, 1, 1000000, doc="substeps per frame above which the run is a blow-up")
+    max_speed: float = param(1000.0, 0.0, None, lo_open=True, unit="m/s",
+                             doc="particle speed above which the run is a blow-up")
+    pressure: PressureParams = field(default_factory=PressureParams)
+
+
+def field_meta(cls, name: str) -> dict:
+    for f in fields(cls):
+        if f.name == name:
+            return dict(f.metadata)
+    raise KeyError(name)
+
+
+def parse_value(key: str, text: str, like: Any) -> Any:
+    """Convert `text` to the type of the default `like`; a bad literal names the key."""
+    t = text.strip()
+    try:
+        if isinstance(like, bool):
+            low = t.lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if isinstance(like, int):
+            v = float(t)
+            if not v.is_integer():
+                raise ValueError
+            return int(v)
+        if isinstance(like, float):
+            return float(t)
+        if isinstance(like, tuple):
+            return tuple(float(s) for s in t.strip("()[]").split(","))
+        return t
+    except ValueError:
+        kind = type(like).__name__
+        raise ConfigError(f"{key} = {text!r} is not a valid {kind}") from None
+
+
+def _keys(obj, prefix="") -> list[str]:
+    out = []
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        out += _keys(v, prefix + f.name + ".") if isinstance(v, Validated) else [prefix + f.name]
+    return out
+
+
+def solver_keys() -> list[str]:
+    return _keys(SolverParams())
+
+
+def apply_overrides(params: SolverParams, items: dict[str, str]) -> SolverParams:
+    """Apply `--set` items (already stripped of `scene.` keys) to the solver parameters."""
+    changes: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    valid = solver_keys()
+    for key, text in items.items():
+        if key not in valid:
+            raise ConfigError(f"--set {key}: unknown key; valid keys are {', '.join(valid)} and scene.* "
+                              "(see `taichi-sheets list --params`)")
+        if "." in key:
+            group, name = key.split(".", 1)
+            sub = getattr(params, group)
+            nested.setdefault(group, {})[name] = parse_value(key, text, getattr(sub, name))
+        else:
+            changes[key] = parse_value(key, text, getattr(params, key))
+    for group, kv in nested.items():
+        changes[group] = dataclasses.replace(getattr(params, group), **kv)
+    return dataclasses.replace(params, **changes)
+
+
+def to_dict(obj) -> dict:
+    return dataclasses.asdict(obj)
+
+
+def from_dict(d: dict) -> SolverParams:
+    d = dict(d)
+    pr = PressureParams(**d.pop("pressure", {}))
+    return SolverParams(pressure=pr, **d)

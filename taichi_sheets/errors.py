@@ -1,0 +1,10 @@
+"""The two ways a run can fail, each mapped to an exit status by the command line (SPEC §7)."""
+
+
+class ConfigError(ValueError):
+    """Bad input: a parameter, scene or file. The message is one line that names the bad value
+    and its valid range; the command line prints it and exits with status 2."""
+
+
+class SimulationError(RuntimeError):
+    """The simulation itself failed (NaN, blow-up). The message carries a hint; exit status 1."""

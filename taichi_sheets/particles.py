@@ -1,0 +1,129 @@
+"""Particles: structure-of-arrays with a capacity and a count.
+
+Arrays are Taichi ndarrays rather than fields: kernels then compile once per dimension and are
+reused by every Simulation, resolution and test (a field passed as a template compiles a new
+kernel per field, SPEC §9), and the sort can swap its two buffers without copying.
+"""
+
+import numpy as np
+import taichi as ti
+
+# flags bits
+EMITTED = 1
+
+ATTRS = ("x", "v", "m", "level", "flags")
+
+
+@ti.kernel
+def _copy_in(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+             fl: ti.types.ndarray(), sx: ti.types.ndarray(), sv: ti.types.ndarray(), sm: ti.types.ndarray(),
+             sl: ti.types.ndarray(), sf: ti.types.ndarray(), offset: ti.i32, k: ti.i32):
+    for i in range(k):
+        x[offset + i] = sx[i]
+        v[offset + i] = sv[i]
+        m[offset + i] = sm[i]
+        lvl[offset + i] = sl[i]
+        fl[offset + i] = sf[i]
+
+
+@ti.kernel
+def _speed_stats(v: ti.types.ndarray(), n: ti.i32, out: ti.types.ndarray()):
+    """out[0] = max |v|, out[1] = number of non-finite velocities (NaN fails every comparison)."""
+    out[0] = 0.0
+    out[1] = 0.0
+    for p in range(n):
+        s = v[p].norm()
+        if not (s < 1e30):
+            out[1] += 1.0
+        else:
+            ti.atomic_max(out[0], s)
+
+
+@ti.kernel
+def _mass_sum(m: ti.types.ndarray(), n: ti.i32, part: ti.types.ndarray()) -> ti.f64:
+    """Deterministic (blocked, then serial) sum, so runs with one seed reproduce bit for bit."""
+    nb = (n + 1023) // 1024
+    for b in range(nb):
+        s = ti.cast(0.0, ti.f64)
+        for i in range(b * 1024, ti.min(n, b * 1024 + 1024)):
+            s += ti.cast(m[i], ti.f64)
+        part[b] = s
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for b in range(nb):
+        tot += part[b]
+    return tot
+
+
+class Particles:
+    """Position x (m), velocity v (m/s), mass m (in full-particle units: 1 for a lattice particle),
+    level ℓ (base particles it stands for, SPEC §1), flags (bits)."""
+
+    def __init__(self, dim: int, capacity: int = 1024):
+        self.dim = dim
+        self.n = 0
+        self.capacity = 0
+        self._alloc(max(16, capacity))
+        self._stats = ti.ndarray(ti.f32, 2)
+
+    def _make(self, cap):
+        return dict(x=ti.Vector.ndarray(self.dim, ti.f32, cap), v=ti.Vector.ndarray(self.dim, ti.f32, cap),
+                    m=ti.ndarray(ti.f32, cap), level=ti.ndarray(ti.i32, cap), flags=ti.ndarray(ti.i32, cap))
+
+    def _alloc(self, cap):
+        keep = self.numpy() if self.n else None
+        self.capacity = cap
+        self.front, self.back = self._make(cap), self._make(cap)
+        self._part = ti.ndarray(ti.f64, cap // 1024 + 2)
+        if keep is not None:
+            n, self.n = self.n, 0
+            self.add(**keep)
+            assert self.n == n
+
+    def __getattr__(self, name):
+        if name in ATTRS:
+            return self.__dict__["front"][name]
+        raise AttributeError(name)
+
+    def swap(self):
+        """After a gather into `back`, make it current (the sort's double buffer)."""
+        self.front, self.back = self.back, self.front
+
+    def add(self, x, v, m=None, level=None, flags=None):
+        x = np.asarray(x, np.float32).reshape(-1, self.dim)
+        k = len(x)
+        if k == 0:
+            return
+        v = np.broadcast_to(np.asarray(v, np.float32), (k, self.dim))
+        m = np.ones(k, np.float32) if m is None else np.broadcast_to(np.asarray(m, np.float32), (k,))
+        level = np.ones(k, np.int32) if level is None else np.broadcast_to(np.asarray(level, np.int32), (k,))
+        flags = np.zeros(k, np.int32) if flags is None else np.broadcast_to(np.asarray(flags, np.int32), (k,))
+        if self.n + k > self.capacity:
+            self._alloc(int(max(self.n + k, 1.5 * self.capacity)))
+        st = self._make(k)
+        for name, arr in zip(ATTRS, (x, v, m, level, flags)):
+            st[name].from_numpy(np.ascontiguousarray(arr))
+        f = self.front
+        _copy_in(f["x"], f["v"], f["m"], f["level"], f["flags"], st["x"], st["v"], st["m"], st["level"],
+                 st["flags"], self.n, k)
+        self.n += k
+
+    def numpy(self) -> dict[str, np.ndarray]:
+        return {name: self.front[name].to_numpy()[: self.n] for name in ATTRS}
+
+    def load(self, d: dict[str, np.ndarray]):
+        self.n = 0
+        if len(d["x"]) > self.capacity:
+            self.capacity = 0
+            self._alloc(len(d["x"]))
+        self.add(d["x"], d["v"], d["m"], d["level"], d["flags"])
+
+    def speed_stats(self) -> tuple[float, int]:
+        if self.n == 0:
+            return 0.0, 0
+        _speed_stats(self.v, self.n, self._stats)
+        s = self._stats.to_numpy()
+        return float(s[0]), int(s[1])
+
+    def total_mass(self) -> float:
+        return float(_mass_sum(self.m, self.n, self._part)) if self.n else 0.0

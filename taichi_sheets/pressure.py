@@ -1,0 +1,520 @@
+"""Pressure projection (SPEC §1.9): ghost-fluid free surface, fractional solid faces (Batty et al.
+2007), preconditioned CG with a multigrid V-cycle preconditioner, and PI control of the volume.
+
+Unknown: q = p·dt/(ρ·Δx) (m/s) per liquid cell. The system A q = b has, per liquid cell i,
+  (A q)_i = Σ_liquid nb w_f (q_i − q_j) + Σ_air nb (w_f/θ_f) q_i,   b_i = −Σ_f ±w_f u*_f + Δx·c,
+so the residual is r = −Δx·div(u_new): stopping at max|r| ≤ tol·max|u| bounds the divergence the way
+the acceptance test measures it. θ_f = φ_i/(φ_i − φ_j) from the density level set φ = ½ − ρ (the
+liquid's edge reads ρ = ½), clamped below by θ_min (Gibou et al. 2002; Enright et al. 2003).
+
+The preconditioner follows McAdams et al. 2010: a coarse cell is air if any child is, else liquid if
+any child is, else solid; trilinear prolongation and its scaled transpose; damped Jacobi smoothing
+with equal sweeps before and after, so the V-cycle is a fixed symmetric operator, as CG requires.
+All levels live in one flat array (per-level offsets), so kernels compile once, not per level.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .funcs import inside, ivec3, lin, ncells, unit, unlin
+from .grid import AIR, LIQUID, SOLID
+
+BLOCK = 1024
+PARALLEL_CELLS = 60_000  # below this a level's loops run serially (CPU)
+
+
+@ti.func
+def _theta(phi_l, phi_a, theta_min):
+    t = 1.0  # no sign change: the surface sits at the air cell's centre (first order)
+    if phi_l < 0.0 and phi_a > 0.0:
+        t = ti.max(phi_l / (phi_l - phi_a), theta_min)
+    return t
+
+
+@ti.func
+def _open(dim: ti.template(), ctype: ti.template(), I, a: ti.template(), res):
+    """Face on the lower a-side of cell I joins two non-solid cells."""
+    ok = I[a] >= 1 and I[a] <= res[a] - 1
+    if ok:
+        ok = ctype[lin(dim, I, res)] != SOLID and ctype[lin(dim, I - unit(dim, a), res)] != SOLID
+    return ok
+
+
+@ti.kernel
+def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(), w: ti.types.ndarray(),
+              u: ti.types.ndarray(), res: ivec3, theta_min: ti.f32, target: ti.f32, mtype: ti.types.ndarray(),
+              diag: ti.types.ndarray(), wlo: ti.types.ndarray(), b: ti.types.ndarray(),
+              umax: ti.types.ndarray()):
+    umax[0] = 0.0
+    for c in range(ncells(dim, res)):
+        I = unlin(dim, c, res)
+        t = ctype[c]
+        d = 0.0
+        wl = ti.Vector([0.0] * dim)
+        bb = ti.cast(0.0, ti.f64)
+        if t == LIQUID:
+            phi_i = 0.5 - rho[c]
+            for a in ti.static(range(dim)):
+                e = unit(dim, a)
+                for side in ti.static(range(2)):
+                    F = I + e * side          # the face's index
+                    J = I - e + 2 * e * side  # the neighbour
+                    if inside(dim, J, res) and w[F][a] > 0.0:
+                        tj = ctype[lin(dim, J, res)]
+                        if tj == LIQUID:
+                            d += w[F][a]
+                            if ti.static(side == 0):
+                                wl[a] = w[F][a]
+                        elif tj == AIR:
+                            d += w[F][a] / _theta(phi_i, 0.5 - rho[lin(dim, J, res)], theta_min)
+                    if _open(dim, ctype, F, a, res):
+                        flux = w[F][a] * u[F][a]
+                        bb += ti.cast(flux if side == 0 else -flux, ti.f64)
+                        ti.atomic_max(umax[0], ti.abs(u[F][a]))
+            bb += ti.cast(target, ti.f64)
+        m = t
+        if t == LIQUID and d <= 0.0:
+            m = SOLID  # sealed by solids on every side: no unknown
+        mtype[c] = m
+        diag[c] = d if m == LIQUID else 0.0
+        wlo[c] = wl
+        b[c] = bb if m == LIQUID else 0.0
+
+
+@ti.kernel
+def _update(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(),
+            w: ti.types.ndarray(), q: ti.types.ndarray(), u: ti.types.ndarray(), valid: ti.types.ndarray(),
+            res: ivec3, theta_min: ti.f32):
+    """u ← u − ∇q on faces touching liquid (ghost values q_air = −q_liq(1 − θ)/θ), solid faces take
+    the solid's velocity (0), faces between air cells become invalid until extrapolated."""
+    for I in ti.grouped(u):
+        for a in ti.static(range(dim)):
+            inrange = True
+            for b in ti.static(range(dim)):
+                if b != a and I[b] >= res[b]:
+                    inrange = False
+            if inrange:
+                if not _open(dim, ctype, I, a, res) or w[I][a] <= 0.0:
+                    u[I][a] = 0.0
+                    valid[I][a] = 1
+                else:
+                    cl = lin(dim, I - unit(dim, a), res)
+                    cr = lin(dim, I, res)
+                    tl, tr = mtype[cl], mtype[cr]
+                    if tl == LIQUID and tr == LIQUID:
+                        u[I][a] -= ti.cast(q[cr] - q[cl], ti.f32)
+                        valid[I][a] = 1
+                    elif tl == LIQUID:
+                        u[I][a] += ti.cast(q[cl], ti.f32) / _theta(0.5 - rho[cl], 0.5 - rho[cr], theta_min)
+                        valid[I][a] = 1
+                    elif tr == LIQUID:
+                        u[I][a] -= ti.cast(q[cr], ti.f32) / _theta(0.5 - rho[cr], 0.5 - rho[cl], theta_min)
+                        valid[I][a] = 1
+                    else:
+                        valid[I][a] = 0
+
+
+@ti.kernel
+def _max_divergence(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarray(),
+                    w: ti.types.ndarray(), u: ti.types.ndarray(), res: ivec3) -> ti.f64:
+    """max over liquid cells of |Σ_f ±w_f u_f| (= Δx·|div u|), closed faces counted as 0."""
+    out = ti.cast(0.0, ti.f64)
+    for c in range(ncells(dim, res)):
+        if mtype[c] == LIQUID:
+            I = unlin(dim, c, res)
+            s = ti.cast(0.0, ti.f64)
+            for a in ti.static(range(dim)):
+                e = unit(dim, a)
+                if _open(dim, ctype, I + e, a, res):
+                    s += ti.cast(w[I + e][a] * u[I + e][a], ti.f64)
+                if _open(dim, ctype, I, a, res):
+                    s -= ti.cast(w[I][a] * u[I][a], ti.f64)
+            ti.atomic_max(out, ti.abs(s))
+    return out
+
+
+@ti.kernel
+def _volume(dim: ti.template(), rho: ti.types.ndarray(), solid: ti.types.ndarray(), nc: ti.i32,
+            part: ti.types.ndarray()) -> ti.f64:
+    """Σ min(ρ_c, 1) over open cells: the liquid's volume in cells (blocked sum: deterministic)."""
+    nb = (nc + BLOCK - 1) // BLOCK
+    for blk in range(nb):
+        s = ti.cast(0.0, ti.f64)
+        for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
+            if solid[c] == 0:
+                s += ti.cast(ti.min(rho[c], 1.0), ti.f64)
+        part[blk] = s
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot
+
+
+# --- multigrid on the flat level array -------------------------------------------------------
+@ti.func
+def _apply(dim: ti.template(), off, res, diag: ti.template(), wlo: ti.template(), x: ti.template(), c):
+    I = unlin(dim, c, res)
+    y = diag[off + c] * x[off + c]
+    stride = 1
+    for a in ti.static(range(dim)):
+        if I[a] >= 1:
+            y -= wlo[off + c][a] * x[off + c - stride]
+        if I[a] + 1 < res[a]:
+            y -= wlo[off + c + stride][a] * x[off + c + stride]
+        stride *= res[a]
+    return y
+
+
+@ti.func
+def _residual(dim: ti.template(), par: ti.template(), off, res, mtype: ti.template(), diag: ti.template(),
+              wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template()):
+    ti.loop_config(serialize=not par)
+    for c in range(ncells(dim, res)):
+        r[off + c] = 0.0
+        if mtype[off + c] == LIQUID:
+            r[off + c] = b[off + c] - _apply(dim, off, res, diag, wlo, x, c)
+
+
+@ti.func
+def _jacobi(dim: ti.template(), par: ti.template(), off, res, mtype: ti.template(), diag: ti.template(),
+            x: ti.template(), r: ti.template(), omega, from_zero: ti.template()):
+    """x ← x + ω·r/diag (from_zero: x ← ω·r/diag, r holding b)."""
+    ti.loop_config(serialize=not par)
+    for c in range(ncells(dim, res)):
+        i = off + c
+        if mtype[i] == LIQUID:
+            base = 0.0
+            if ti.static(not from_zero):
+                base = x[i]
+            x[i] = base + omega * r[i] / diag[i]
+        else:
+            x[i] = 0.0
+
+
+@ti.kernel
+def _mg_down(dim: ti.template(), par: ti.template(), nu: ti.template(), off: ti.i32, res: ivec3, offc: ti.i32,
+             resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
+             x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32):
+    """Pre-smooth ν damped-Jacobi sweeps from x = 0, then restrict the residual to the coarse level's b."""
+    _jacobi(dim, par, off, res, mtype, diag, x, b, omega, True)
+    for _ in ti.static(range(nu - 1)):
+        _residual(dim, par, off, res, mtype, diag, wlo, x, b, r)
+        _jacobi(dim, par, off, res, mtype, diag, x, r, omega, False)
+    _residual(dim, par, off, res, mtype, diag, wlo, x, b, r)
+    ti.loop_config(serialize=not par)
+    for c in range(ncells(dim, resc)):
+        J = unlin(dim, c, resc)
+        s = 0.0
+        if mtype[offc + c] == LIQUID:
+            for o in ti.static(ti.grouped(ti.ndrange(*([4] * dim)))):
+                I = 2 * J + o - 1
+                wgt = 1.0
+                for a in ti.static(range(dim)):
+                    wgt *= 0.75 if (o[a] == 1 or o[a] == 2) else 0.25
+                if inside(dim, I, res):
+                    s += wgt * r[off + lin(dim, I, res)]
+        b[offc + c] = scale * s
+
+
+@ti.kernel
+def _mg_up(dim: ti.template(), par: ti.template(), nu: ti.template(), off: ti.i32, res: ivec3, offc: ti.i32,
+           resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
+           x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32):
+    """Add the trilinearly prolonged coarse correction, then post-smooth ν sweeps."""
+    ti.loop_config(serialize=not par)
+    for c in range(ncells(dim, res)):
+        if mtype[off + c] == LIQUID:
+            I = unlin(dim, c, res)
+            s = 0.0
+            for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+                J = I // 2
+                wgt = 1.0
+                for a in ti.static(range(dim)):
+                    if ti.static(o[a] == 1):
+                        J[a] += 1 if I[a] % 2 == 1 else -1
+                        wgt *= 0.25
+                    else:
+                        wgt *= 0.75
+                if inside(dim, J, resc):
+                    s += wgt * x[offc + lin(dim, J, resc)]
+            x[off + c] += s
+    for _ in ti.static(range(nu)):
+        _residual(dim, par, off, res, mtype, diag, wlo, x, b, r)
+        _jacobi(dim, par, off, res, mtype, diag, x, r, omega, False)
+
+
+@ti.kernel
+def _mg_coarsest(dim: ti.template(), off: ti.i32, res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
+                 wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
+                 omega: ti.f32, sweeps: ti.i32):
+    """A fixed number of Jacobi sweeps from zero on the (small) coarsest level, in one serial task."""
+    n = ncells(dim, res)
+    ti.loop_config(serialize=True)
+    for it in range(sweeps):
+        for c in range(n):
+            r[off + c] = 0.0
+            if mtype[off + c] == LIQUID:
+                r[off + c] = b[off + c]
+                if it > 0:
+                    r[off + c] -= _apply(dim, off, res, diag, wlo, x, c)
+        for c in range(n):
+            i = off + c
+            if mtype[i] == LIQUID:
+                x[i] = (x[i] if it > 0 else 0.0) + omega * r[i] / diag[i]
+            else:
+                x[i] = 0.0
+
+
+@ti.kernel
+def _mg_coarsen(dim: ti.template(), offf: ti.i32, resf: ivec3, offc: ti.i32, resc: ivec3,
+                mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray()):
+    for c in range(ncells(dim, resc)):
+        J = unlin(dim, c, resc)
+        any_air = False
+        any_liq = False
+        for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+            I = 2 * J + o
+            if inside(dim, I, resf):
+                t = mtype[offf + lin(dim, I, resf)]
+                if t == AIR:
+                    any_air = True
+                elif t == LIQUID:
+                    any_liq = True
+        mtype[offc + c] = AIR if any_air else (LIQUID if any_liq else SOLID)
+    for c in range(ncells(dim, resc)):
+        J = unlin(dim, c, resc)
+        d = 0.0
+        wl = ti.Vector([0.0] * dim)
+        if mtype[offc + c] == LIQUID:
+            for a in ti.static(range(dim)):
+                e = unit(dim, a)
+                for side in ti.static(range(2)):
+                    K = J - e + 2 * e * side
+                    if inside(dim, K, resc):
+                        tk = mtype[offc + lin(dim, K, resc)]
+                        if tk != SOLID:
+                            d += 1.0
+                            if ti.static(side == 0):
+                                if tk == LIQUID:
+                                    wl[a] = 1.0
+        diag[offc + c] = d
+        wlo[offc + c] = wl
+
+
+# --- CG vector operations on the finest level (f64) ------------------------------------------
+@ti.kernel
+def _cg_start(par: ti.template(), b: ti.types.ndarray(), q: ti.types.ndarray(), r: ti.types.ndarray(), mb: ti.types.ndarray(),
+              nc: ti.i32) -> ti.f64:
+    out = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=not par)
+    for c in range(nc):
+        q[c] = 0.0
+        r[c] = b[c]
+        mb[c] = ti.cast(b[c], ti.f32)
+        ti.atomic_max(out, ti.abs(b[c]))
+    return out
+
+
+@ti.kernel
+def _cg_precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndarray(), r: ti.types.ndarray(), nc: ti.i32,
+                    part: ti.types.ndarray()) -> ti.f64:
+    """z ← M⁻¹r (from the V-cycle's result) and return r·z."""
+    nb = (nc + BLOCK - 1) // BLOCK
+    ti.loop_config(serialize=not par)
+    for blk in range(nb):
+        s = ti.cast(0.0, ti.f64)
+        for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
+            z[c] = ti.cast(mx[c], ti.f64)
+            s += r[c] * z[c]
+        part[blk] = s
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot
+
+
+@ti.kernel
+def _cg_apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
+                  wlo: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(), nc: ti.i32,
+                  part: ti.types.ndarray()) -> ti.f64:
+    """As ← A s and return s·As."""
+    nb = (nc + BLOCK - 1) // BLOCK
+    ti.loop_config(serialize=not par)
+    for blk in range(nb):
+        acc = ti.cast(0.0, ti.f64)
+        for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
+            y = ti.cast(0.0, ti.f64)
+            if mtype[c] == LIQUID:
+                I = unlin(dim, c, res)
+                y = ti.cast(diag[c], ti.f64) * s[c]
+                stride = 1
+                for a in ti.static(range(dim)):
+                    if I[a] >= 1:
+                        y -= ti.cast(wlo[c][a], ti.f64) * s[c - stride]
+                    if I[a] + 1 < res[a]:
+                        y -= ti.cast(wlo[c + stride][a], ti.f64) * s[c + stride]
+                    stride *= res[a]
+            As[c] = y
+            acc += s[c] * y
+        part[blk] = acc
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot
+
+
+@ti.kernel
+def _cg_step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(),
+             mb: ti.types.ndarray(), alpha: ti.f64, nc: ti.i32) -> ti.f64:
+    """q += α s, r −= α As (and r into the preconditioner's input); return max|r|."""
+    out = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=not par)
+    for c in range(nc):
+        q[c] += alpha * s[c]
+        r[c] -= alpha * As[c]
+        mb[c] = ti.cast(r[c], ti.f32)
+        ti.atomic_max(out, ti.abs(r[c]))
+    return out
+
+
+@ti.kernel
+def _cg_direction(par: ti.template(), s: ti.types.ndarray(), z: ti.types.ndarray(), beta: ti.f64, nc: ti.i32):
+    ti.loop_config(serialize=not par)
+    for c in range(nc):
+        s[c] = z[c] + beta * s[c]
+
+
+class PressureSolver:
+    def __init__(self, grid, params, atomic_backend: bool = False):
+        self.grid, self.params = grid, params
+        self.atomic_backend = atomic_backend
+        self.dim = grid.dim
+        nc = grid.nc
+        self.levels = []  # (offset, res3)
+        res, off = list(grid.res), 0
+        max_levels = 12 if params.multigrid else 1
+        while True:
+            self.levels.append((off, tuple(res) + (1,) * (3 - self.dim)))
+            off += int(np.prod(res))
+            if len(self.levels) >= max_levels or min(res) <= 4:
+                break
+            res = [(r + 1) // 2 for r in res]
+        total = off
+        self.mtype = ti.ndarray(ti.i32, total)   # per level: SOLID / LIQUID / AIR
+        self.diag = ti.ndarray(ti.f32, total)    # A's diagonal per level
+        self.wlo = ti.Vector.ndarray(self.dim, ti.f32, total)  # coupling to the lower neighbour per axis
+        self.mx = ti.ndarray(ti.f32, total)      # V-cycle solution / correction
+        self.mb = ti.ndarray(ti.f32, total)      # V-cycle right-hand side
+        self.mr = ti.ndarray(ti.f32, total)      # V-cycle residual
+        self.q = ti.ndarray(ti.f64, nc)          # pressure unknown q = p·dt/(ρΔx), m/s
+        self.b = ti.ndarray(ti.f64, nc)
+        self.r = ti.ndarray(ti.f64, nc)
+        self.z = ti.ndarray(ti.f64, nc)
+        self.s = ti.ndarray(ti.f64, nc)
+        self.As = ti.ndarray(ti.f64, nc)
+        self.part = ti.ndarray(ti.f64, total // BLOCK + 2)
+        self._umax = ti.ndarray(ti.f32, 1)
+        # PI volume controller state (SPEC §1.9)
+        self.V0: float | None = None
+        self.y = 0.0
+        self.last = dict(iters=0, residual=0.0, volume=0.0)
+
+    # -- volume ----------------------------------------------------------------------------------
+    def volume(self) -> float:
+        g = self.grid
+        return _volume(self.dim, g.rho, g.solid_cell, g.nc, self.part) * g.dx ** self.dim
+
+    def _volume_target(self, dt: float) -> float:
+        """Divergence target c (1/s) of the PI controller: x = (V − V0)/V0, y += x·dt,
+        kp = 2.3/(25·dt), ki = kp²/16, c = −(kp·x + ki·y)/(x + 1)."""
+        V = self.volume()
+        self.last["volume"] = V
+        if not self.params.volume_correction or not self.V0:
+            return 0.0
+        x = (V - self.V0) / self.V0
+        self.y += x * dt
+        kp = 2.3 / (25.0 * dt)
+        ki = kp * kp / 16.0
+        return -(kp * x + ki * self.y) / (x + 1.0)
+
+    # -- projection ------------------------------------------------------------------------------
+    def assemble(self, dt: float, target: float = 0.0) -> float:
+        """Build A and b on the finest level from the cell types and u*; return max|u*| on faces
+        touching liquid."""
+        g = self.grid
+        _assemble(self.dim, g.ctype, g.rho, g.w, g.u, g.res3, self.params.theta_min, target * g.dx,
+                  self.mtype, self.diag, self.wlo, self.b, self._umax)
+        return float(self._umax.to_numpy()[0])
+
+    def project(self, dt: float) -> dict:
+        g = self.grid
+        c = self._volume_target(dt)
+        umax = self.assemble(dt, c)
+        tol = self.params.tol * max(umax, 1e-6)
+        iters, res = self.solve(tol)
+        _update(self.dim, self.mtype, g.ctype, g.rho, g.w, self.q, g.u, g.valid, g.res3, self.params.theta_min)
+        self.last.update(iters=iters, residual=res, target=c)
+        return self.last
+
+    def max_divergence(self) -> float:
+        """max over liquid cells of Δx·|div u| (m/s), for tests and diagnostics."""
+        g = self.grid
+        return float(_max_divergence(self.dim, self.mtype, g.ctype, g.w, g.u, g.res3))
+
+    # -- solver ----------------------------------------------------------------------------------
+    def _build_levels(self):
+        for (of, rf), (oc, rc) in zip(self.levels[:-1], self.levels[1:]):
+            _mg_coarsen(self.dim, of, rf, oc, rc, self.mtype, self.diag, self.wlo)
+
+    def _par(self, level) -> bool:
+        """Parallel loops pay ~0.1 ms to start on the CPU; small levels run faster serially."""
+        off, res = self.levels[level]
+        return self.atomic_backend or int(np.prod(res)) >= PARALLEL_CELLS
+
+    def _vcycle(self):
+        """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle (or one Jacobi step)."""
+        L, prm = len(self.levels), self.params
+        nu, scale, om = prm.mg_smooth, 4.0 / 2 ** self.dim, prm.mg_omega
+        arrays = (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr)
+        if L == 1:
+            off, res = self.levels[0]
+            _mg_coarsest(self.dim, off, res, *arrays, 1.0, 1)
+            return
+        for l in range(L - 1):
+            (of, rf), (oc, rc) = self.levels[l], self.levels[l + 1]
+            _mg_down(self.dim, self._par(l), nu, of, rf, oc, rc, *arrays, om, scale)
+        off, res = self.levels[-1]
+        _mg_coarsest(self.dim, off, res, *arrays, om, prm.mg_coarse_smooth)
+        for l in range(L - 2, -1, -1):
+            (of, rf), (oc, rc) = self.levels[l], self.levels[l + 1]
+            _mg_up(self.dim, self._par(l), nu, of, rf, oc, rc, *arrays, om)
+
+    def solve(self, tol_abs: float) -> tuple[int, float]:
+        """Solve A q = b to max|r| ≤ tol_abs by PCG; return (iterations, max|r|)."""
+        g, nc = self.grid, self.grid.nc
+        par = self._par(0)
+        rmax = _cg_start(par, self.b, self.q, self.r, self.mb, nc)
+        if rmax <= tol_abs:
+            return 0, rmax
+        self._build_levels()
+        self._vcycle()
+        rho = _cg_precond_dot(par, self.mx, self.z, self.r, nc, self.part)
+        _cg_direction(par, self.s, self.z, 0.0, nc)
+        it = 0
+        for it in range(1, self.params.max_iters + 1):
+            sAs = _cg_apply_dot(self.dim, par, g.res3, self.mtype, self.diag, self.wlo, self.s, self.As, nc, self.part)
+            if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
+                break  # converged to round-off (or lost positivity): keep the best iterate
+            rmax = _cg_step(par, self.q, self.r, self.s, self.As, self.mb, rho / sAs, nc)
+            if rmax <= tol_abs:
+                break
+            self._vcycle()
+            rho_new = _cg_precond_dot(par, self.mx, self.z, self.r, nc, self.part)
+            _cg_direction(par, self.s, self.z, rho_new / rho, nc)
+            rho = rho_new
+        return it, rmax

@@ -1,0 +1,156 @@
+"""Running a scene into an output folder (SPEC §7), frame by frame, resumable after a kill."""
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, backend
+from . import io as cache
+from .config import SolverParams, apply_overrides, check_value, parse_value, to_dict
+from .errors import ConfigError
+from .scenes import load_scene
+
+CHECKPOINT = "checkpoint.npz"
+
+
+@dataclass
+class RunSettings:
+    scene: str
+    out: str = ""
+    frames: int | None = None
+    fps: float | None = None
+    res: int | None = None
+    dim: int | None = None
+    arch: str = "cpu"
+    sets: dict = field(default_factory=dict)
+    render: bool = True
+    mesh: bool = True
+    seed: int = 0
+    resume: bool = False
+    progress: bool = True
+
+    def validate(self):
+        if self.frames is not None:
+            check_value("--frames", self.frames, dict(lo=1, hi=1_000_000))
+        if self.fps is not None:
+            check_value("--fps", self.fps, dict(lo=0.0, hi=100_000.0, lo_open=True, unit="frames/s"))
+        if self.res is not None:
+            check_value("--res", self.res, dict(lo=8, hi=2048, unit="cells across the longest side"))
+        if self.dim is not None and self.dim not in (2, 3):
+            raise ConfigError(f"--dim {self.dim} is not valid: one of 2, 3")
+        check_value("--seed", self.seed, dict(lo=0, hi=2 ** 31 - 1))
+
+
+def split_sets(items: list[str]) -> dict[str, str]:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise ConfigError(f"--set {it!r} is not KEY=VALUE")
+        k, v = it.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def override_material(mat, items: dict[str, str]):
+    """`--set material.density=1200` etc.; `--set material.name=honey` picks a preset first."""
+    from .materials import PRESETS
+    if "name" in items:
+        if items["name"] not in PRESETS:
+            raise ConfigError(f"material.name = {items['name']!r} is not valid: one of {', '.join(PRESETS)}")
+        mat = PRESETS[items["name"]]
+    kv = {}
+    for k, text in items.items():
+        if k == "name":
+            continue
+        if k not in ("density", "viscosity", "surface_tension"):
+            raise ConfigError(f"--set material.{k}: unknown key; valid are material.name, material.density, "
+                              "material.viscosity, material.surface_tension")
+        kv[k] = parse_value(f"material.{k}", text, getattr(mat, k))
+    return dataclasses.replace(mat, **kv) if kv else mat
+
+
+def _progress(enabled: bool, total: int, done: int):
+    if not enabled or not sys.stderr.isatty():
+        return None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    prog = Progress(TextColumn("frame {task.completed}/{task.total}"), BarColumn(),
+                    TextColumn("{task.fields[sps]:.1f} substeps/s"), TimeRemainingColumn(), transient=False)
+    prog.start()
+    prog.add_task("run", total=total, completed=done, sps=0.0)
+    return prog
+
+
+def run(s: RunSettings) -> Path:
+    """Simulate into s.out; return the folder. Raises ConfigError / SimulationError."""
+    s.validate()
+    out = Path(s.out or f"out/{Path(s.scene).stem}")
+    meta_path = out / "scene.json"
+    if s.resume:
+        if not meta_path.exists():
+            raise ConfigError(f"--resume: {str(out)!r} holds no scene.json to resume from")
+        meta = cache.read_json(meta_path)
+        r = meta["run"]
+        s.scene, s.dim, s.res, s.seed, s.sets = r["scene"], r["dim"], r["res"], r["seed"], r["sets"]
+        s.fps = r["fps"] if s.fps is None else s.fps
+        s.frames = r["frames"] if s.frames is None else s.frames
+        s.render, s.mesh = r.get("render", s.render), r.get("mesh", s.mesh)
+    sets = dict(s.sets)
+    scene_sets = {k[len("scene."):]: v for k, v in sets.items() if k.startswith("scene.")}
+    mat_sets = {k[len("material."):]: v for k, v in sets.items() if k.startswith("material.")}
+    solver_sets = {k: v for k, v in sets.items() if not k.startswith(("scene.", "material."))}
+    params = apply_overrides(SolverParams(), solver_sets)
+    scene = load_scene(s.scene, s.dim, scene_sets)
+    scene.material = override_material(scene.material, mat_sets)
+    frames = s.frames if s.frames is not None else scene.frames
+    fps = s.fps if s.fps is not None else scene.fps
+    res = s.res if s.res is not None else scene.res
+    arch = backend.init(s.arch)
+    from .solver import Simulation  # after init: kernels compile for the chosen arch
+    sim = Simulation(scene, params, res=res, seed=s.seed)
+
+    for sub in ("particles",) + (("render",) if s.render else ()):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    rows = []
+    if s.resume and (out / CHECKPOINT).exists():
+        sim.load_state(cache.load_checkpoint(out / CHECKPOINT))
+        rows = [r for r in cache.read_stats(out / "stats.jsonl") if r["frame"] <= sim.frame]
+    meta = {
+        "version": __version__, "backend": arch, "seed": s.seed,
+        "run": {"scene": s.scene, "dim": scene.dim, "res": res, "fps": fps, "frames": frames, "seed": s.seed,
+                "sets": sets, "render": s.render, "mesh": s.mesh},
+        "grid": {"cells": list(sim.cells), "dx_m": sim.dx, "d0_m": sim.d0},
+        "solver": to_dict(params), "scene": scene.describe(),
+    }
+    cache.write_json(meta_path, meta)
+    prog = _progress(s.progress, frames, sim.frame)
+    radius = np.float32(sim.d0)
+    try:
+        while sim.frame < frames:
+            st = sim.step(1.0 / fps)
+            d = sim.particles_numpy()
+            x, v = d["x"], d["v"]
+            rad = radius * d["level"].astype(np.float32) ** (1.0 / scene.dim)
+            cache.write_ply(out / "particles" / cache.frame_name(sim.frame, "ply"), x, v, rad,
+                            d["m"] * np.float32(sim.particle_mass_kg), d["flags"])
+            if s.render:
+                import imageio.v3 as iio
+                from .preview import render_particles
+                iio.imwrite(out / "render" / cache.frame_name(sim.frame, "png"),
+                            render_particles(x, sim.grid.size, scene.material.color, spacing=sim.d0))
+            rows.append(st)
+            cache.append_stats(out / "stats.jsonl", rows)
+            cache.save_checkpoint(out / CHECKPOINT, sim.state())
+            sps = st["substeps"] / max(st["wall_s"], 1e-9)
+            if prog is not None:
+                prog.update(prog.task_ids[0], completed=sim.frame, sps=sps)
+            elif s.progress:
+                print(f"frame {sim.frame}/{frames}  t={sim.t:.4f} s  {st['substeps']} substeps "
+                      f"({sps:.1f}/s)  {st['n_particles']} particles", file=sys.stderr, flush=True)
+    finally:
+        if prog is not None:
+            prog.stop()
+    return out

@@ -1,0 +1,103 @@
+"""A scene as plain data: domain, liquids, static solids, emitters. No Taichi fields live here.
+
+The domain is the box [0, size] (metres); y is up and gravity acts along −y. Its walls are solid
+and free-slip. A 2D scene is the (x, y) plane.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+from .materials import WATER, Liquid
+from .shapes import Shape
+
+
+@dataclass
+class LiquidBody:
+    """Liquid filling `shape` ∩ domain at t = 0, moving at `velocity` (m/s)."""
+    shape: Shape
+    velocity: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class Solid:
+    """A static collider."""
+    shape: Shape
+
+
+@dataclass
+class Nozzle:
+    """Emits a jet through a disc (2D: a segment) of `radius` at `center`, travelling at `velocity`
+    (m/s, normal to the disc) between `start` and `end` (s). Flux = |velocity|·area."""
+    center: tuple
+    velocity: tuple
+    radius: float
+    start: float = 0.0
+    end: float = float("inf")
+
+
+@dataclass
+class Scene:
+    name: str
+    dim: int
+    size: tuple                      # domain extent, m
+    liquids: list = field(default_factory=list)
+    solids: list = field(default_factory=list)
+    emitters: list = field(default_factory=list)
+    material: Liquid = WATER
+    res: int = 64                    # default cells across the longest side
+    frames: int = 48
+    fps: float = 24.0
+    description: str = ""
+    params: dict = field(default_factory=dict)  # the build() arguments that made it
+    camera: dict = field(default_factory=dict)   # hints for renderers
+
+    def validate(self) -> None:
+        if self.dim not in (2, 3):
+            raise ConfigError(f"scene {self.name!r}: dim = {self.dim} is not valid: one of 2, 3")
+        size = np.asarray(self.size, float)
+        if size.size != self.dim or not np.all(np.isfinite(size)) or np.any(size <= 0):
+            raise ConfigError(f"scene {self.name!r}: domain size {tuple(self.size)} must be {self.dim} "
+                              "positive lengths in m")
+        for kind, items in (("liquid", self.liquids), ("solid", self.solids)):
+            for i, item in enumerate(items):
+                s = item.shape
+                if s.dim != self.dim and not (type(s).__name__ == "Mesh"):
+                    raise ConfigError(f"{kind} {i} ({type(s).__name__}) has {s.dim} components; "
+                                      f"the scene is {self.dim}D")
+                lo, hi = s.bounds()
+                lo, hi = np.asarray(lo)[: self.dim], np.asarray(hi)[: self.dim]
+                if np.any(hi <= 0) or np.any(lo >= size):
+                    raise ConfigError(f"{kind} {i} ({type(s).__name__}, bounds {np.round(lo, 4).tolist()}"
+                                      f"..{np.round(hi, 4).tolist()} m) lies outside the domain "
+                                      f"[0, {list(map(float, size))}] m")
+        for i, lb in enumerate(self.liquids):
+            v = np.asarray(lb.velocity, float)
+            if not np.all(np.isfinite(v)) or np.linalg.norm(v) > 1e3:
+                raise ConfigError(f"liquid {i} velocity {tuple(lb.velocity)} must be finite and below "
+                                  "1000 m/s")
+        for i, e in enumerate(self.emitters):
+            c, v = np.asarray(e.center, float), np.asarray(e.velocity, float)
+            if c.size != self.dim or v.size != self.dim:
+                raise ConfigError(f"emitter {i}: center and velocity need {self.dim} components")
+            if np.any(c < 0) or np.any(c > size):
+                raise ConfigError(f"emitter {i}: center {c.tolist()} lies outside the domain [0, "
+                                  f"{list(map(float, size))}] m")
+            if not (0 < np.linalg.norm(v) <= 1e3) or not (e.radius > 0):
+                raise ConfigError(f"emitter {i}: speed must be in (0, 1000] m/s and radius > 0 m")
+            if not (e.end > e.start >= 0):
+                raise ConfigError(f"emitter {i}: window [{e.start}, {e.end}] s must have 0 <= start < end")
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name, "dim": self.dim, "size_m": list(map(float, self.size)),
+            "material": {"name": self.material.name, "density_kg_m3": self.material.density,
+                         "viscosity_pa_s": self.material.viscosity,
+                         "surface_tension_n_m": self.material.surface_tension},
+            "liquids": [{"shape": l.shape.describe(), "velocity_m_s": list(l.velocity)} for l in self.liquids],
+            "solids": [{"shape": s.shape.describe()} for s in self.solids],
+            "emitters": [vars(e) | {"center": list(e.center), "velocity": list(e.velocity)} for e in self.emitters],
+            "params": self.params,
+        }

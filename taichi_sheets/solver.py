@@ -1,0 +1,234 @@
+"""Simulation: steps a Scene frame by frame in CFL-limited substeps; `substep()` reads as SPEC §1."""
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+
+import numpy as np
+import taichi as ti
+
+from . import advect as advection
+from . import backend, extrapolate, forces, transfer
+from .config import SolverParams
+from .emitters import NozzleSource
+from .errors import ConfigError, SimulationError
+from .grid import Grid, classify
+from .neighbors import CellSort
+from .particles import EMITTED, Particles
+from .pressure import PressureSolver
+from .scene import Scene
+from .shapes import union_sdf
+
+STAGES = ("emit", "sort", "p2g", "classify", "forces", "pressure", "extrapolate", "g2p", "advect")
+
+
+def grid_resolution(size, res: int) -> tuple[float, tuple[int, ...]]:
+    """Δx = longest side / res; every side rounds to whole cells (SPEC §7: `--res` is cells across
+    the longest side)."""
+    if not isinstance(res, (int, np.integer)) or isinstance(res, bool) or res < 8 or res > 2048:
+        raise ConfigError(f"res = {res!r} is out of range: valid range [8, 2048] cells across the longest side")
+    dx = max(size) / res
+    cells = tuple(max(4, int(round(s / dx))) for s in size)
+    return dx, cells
+
+
+def seed_particles(scene: Scene, dx: float, cells, jitter: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Lattice points at spacing d0 = Δx/2 (2^d per cell) inside a liquid and outside solids."""
+    dim, d0 = scene.dim, 0.5 * dx
+    n = [2 * c for c in cells]
+    xs, vs = [], []
+    axes = [(np.arange(k) + 0.5) * d0 for k in n]
+    for i0 in range(0, n[0], 64):  # slabs keep memory small on big grids
+        sub = [axes[0][i0:i0 + 64]] + axes[1:]
+        pts = np.stack(np.meshgrid(*sub, indexing="ij"), -1).reshape(-1, dim)
+        if scene.solids:
+            pts = pts[union_sdf([s.shape for s in scene.solids], pts) > 0]
+        taken = np.zeros(len(pts), bool)
+        for body in scene.liquids:
+            inside = (body.shape.sdf(pts) < 0) & ~taken
+            taken |= inside
+            if inside.any():
+                xs.append(pts[inside])
+                vs.append(np.broadcast_to(np.asarray(body.velocity, float)[:dim], (int(inside.sum()), dim)))
+    if not xs:
+        return np.zeros((0, dim)), np.zeros((0, dim))
+    x, v = np.concatenate(xs), np.concatenate(vs)
+    if jitter > 0:
+        x = x + rng.uniform(-jitter * d0, jitter * d0, size=x.shape)
+    return x, v
+
+
+class Simulation:
+    def __init__(self, scene: Scene, params: SolverParams = SolverParams(), res: int | None = None,
+                 seed: int = 0):
+        if backend.current() is None:
+            backend.init("cpu")
+        scene.validate()
+        self.scene, self.params, self.seed = scene, params, int(seed)
+        self.dim = scene.dim
+        self.res = int(res if res is not None else scene.res)
+        self.dx, self.cells = grid_resolution(tuple(scene.size), self.res)
+        self.d0 = 0.5 * self.dx
+        self.rng = np.random.default_rng(self.seed)
+        self.grid = Grid(self.dim, self.cells, self.dx, scene.solids)
+        x, v = seed_particles(scene, self.dx, self.cells, params.jitter, self.rng)
+        if scene.liquids and len(x) == 0:
+            raise ConfigError(f"scene {scene.name!r}: no liquid lies inside the open domain at res {self.res} "
+                              f"(Δx = {self.dx:.4g} m); enlarge the liquid or raise --res")
+        self.p = Particles(self.dim, capacity=max(1024, int(1.25 * len(x))))
+        self.p.add(x, v)
+        self.cells_sort = CellSort(self.dim, self.cells, self.dx)
+        self.atomic = backend.uses_atomics()
+        self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
+        self.sources = [NozzleSource(e, self.d0) for e in scene.emitters]
+        self.atomic = backend.uses_atomics()
+        self.t = 0.0
+        self.frame = 0
+        self.profile = False
+        self.timers = {s: 0.0 for s in STAGES}
+        self.counters = dict(substeps=0, emitted=0)
+        self._frame_cfl = 0.0
+        self._speed = self.p.speed_stats()[0]
+        self._check_state()
+
+    # -- units -----------------------------------------------------------------------------------
+    @property
+    def particle_mass_kg(self) -> float:
+        """Physical mass of one full particle: ρ·d0^d (kg; per metre of depth in 2D)."""
+        return self.scene.material.density * self.d0 ** self.dim
+
+    # -- stepping --------------------------------------------------------------------------------
+    def dt_limit(self) -> float:
+        """SPEC §1: CFL·Δx/max|u| and the gravity limit 0.5·√(Δx/g)."""
+        prm = self.params
+        speed = max(self._speed, max((s.speed for s in self.sources), default=0.0))
+        lim = prm.cfl * self.dx / speed if speed > 0 else math.inf
+        if prm.gravity > 0:
+            lim = min(lim, 0.5 * math.sqrt(self.dx / prm.gravity))
+        return lim
+
+    def step(self, frame_dt: float) -> dict:
+        """Advance by frame_dt seconds in substeps that end exactly on the frame boundary."""
+        if not (frame_dt > 0 and math.isfinite(frame_dt)):
+            raise ConfigError(f"frame_dt = {frame_dt} is out of range: valid range (0, inf) s")
+        t_end = self.t + frame_dt
+        n_sub, iters, self._frame_cfl = 0, 0, 0.0
+        wall = time.perf_counter()
+        while self.t < t_end - 1e-12 * max(1.0, t_end):
+            remain = t_end - self.t
+            dt = self.dt_limit()
+            if remain <= dt:
+                dt = remain
+            elif remain < 2 * dt:
+                dt = 0.5 * remain  # avoid a sliver of a last substep
+            self.substep(dt)
+            n_sub += 1
+            iters += self.pressure.last["iters"]
+            if n_sub > self.params.max_substeps:
+                raise SimulationError(
+                    f"blow-up at t = {self.t:.4g} s: more than max_substeps = {self.params.max_substeps} "
+                    f"substeps in one frame (max speed {self._speed:.3g} m/s). Hint: the flow is unstable or "
+                    "too fast for this resolution; check the scene's velocities, or lower the frame rate")
+        self.t = t_end
+        self.frame += 1
+        return self.frame_stats(n_sub, iters, time.perf_counter() - wall)
+
+    @contextlib.contextmanager
+    def _stage(self, name):
+        if not self.profile:
+            yield
+            return
+        ti.sync()
+        t0 = time.perf_counter()
+        yield
+        ti.sync()
+        self.timers[name] += time.perf_counter() - t0
+
+    def substep(self, dt: float) -> None:
+        p, g, prm = self.p, self.grid, self.params
+        with self._stage("emit"):
+            self._emit(dt)
+        if p.n == 0:
+            self.t += dt
+            return
+        with self._stage("sort"):
+            self.cells_sort.sort(p)                                    # §1.1 counting sort, shared
+        with self._stage("p2g"):
+            transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic)  # Eq. 11 (+ Eq. 15 mass)
+        with self._stage("classify"):
+            classify(g, prm.alpha_liquid)                              # Eq. 15
+        with self._stage("extrapolate"):
+            extrapolate.extrapolate(g, 2)                              # defined Δu near the surface
+            g.u_old.copy_from(g.u)
+        with self._stage("forces"):
+            forces.apply(g, prm.gravity, dt)                           # gravity
+        with self._stage("pressure"):
+            if self.pressure.V0 is None:
+                self.pressure.V0 = self.pressure.volume()
+            self.pressure.project(dt)                                  # ghost fluid, solids, PI volume
+        with self._stage("extrapolate"):
+            extrapolate.extrapolate(g, prm.extrapolation_layers)       # §1.10
+        with self._stage("g2p"):
+            transfer.g2p(p, g, prm.flip_alpha)                         # Eq. 16
+        with self._stage("advect"):
+            advection.advect(p, g, dt)                                 # RK2, push out of solids
+        s0 = self._speed
+        self._speed, bad = p.speed_stats()
+        self.t += dt
+        self.counters["substeps"] += 1
+        self._frame_cfl = max(self._frame_cfl, max(s0, self._speed) * dt / self.dx)
+        if bad or self._speed > prm.max_speed:
+            what = f"{bad} particle velocities are NaN or infinite" if bad else \
+                f"max particle speed {self._speed:.3g} m/s exceeds max_speed = {prm.max_speed:g} m/s"
+            raise SimulationError(f"blow-up at t = {self.t:.4g} s: {what}. Hint: lower cfl (now {prm.cfl:g}, "
+                                  "--set cfl=0.5), raise pressure.max_iters, or check the scene's inputs")
+
+    def _emit(self, dt: float) -> None:
+        for src in self.sources:
+            out = src.emit(self.t, dt)
+            if out is not None:
+                x, v = out
+                ok = np.all((x > 0) & (x < self.grid.size), axis=1)
+                x = x[ok]
+                self.p.add(x, v, flags=EMITTED)
+                self.counters["emitted"] += len(x)
+                if self.pressure.V0 is not None:
+                    self.pressure.V0 += len(x) * self.d0 ** self.dim  # the controller's target grows
+
+    def _check_state(self):
+        s, bad = self.p.speed_stats()
+        if bad:
+            raise ConfigError(f"{bad} initial particle velocities are not finite")
+
+    # -- reporting -------------------------------------------------------------------------------
+    def frame_stats(self, substeps=0, iters=0, wall_s=0.0) -> dict:
+        return {
+            "frame": self.frame, "time": self.t, "wall_s": wall_s, "substeps": substeps,
+            "n_particles": self.p.n, "mass": self.p.total_mass() * self.particle_mass_kg,
+            "volume": self.pressure.last.get("volume", 0.0), "max_speed": self._speed,
+            "max_cfl": self._frame_cfl, "cg_iters": iters,
+            "cg_residual": self.pressure.last.get("residual", 0.0), "n_emitted": self.counters["emitted"],
+        }
+
+    def particles_numpy(self) -> dict:
+        return self.p.numpy()
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def state(self) -> dict:
+        d = {f"p_{k}": v for k, v in self.p.numpy().items()}
+        d.update(t=np.float64(self.t), frame=np.int64(self.frame), speed=np.float64(self._speed),
+                 V0=np.float64(self.pressure.V0 if self.pressure.V0 is not None else np.nan),
+                 y=np.float64(self.pressure.y), phases=np.array([s.phase for s in self.sources], float),
+                 emitted=np.int64(self.counters["emitted"]))
+        return d
+
+    def load_state(self, d) -> None:
+        self.p.load({k: d[f"p_{k}"] for k in ("x", "v", "m", "level", "flags")})
+        self.t, self.frame, self._speed = float(d["t"]), int(d["frame"]), float(d["speed"])
+        v0 = float(d["V0"])
+        self.pressure.V0 = None if math.isnan(v0) else v0
+        self.pressure.y = float(d["y"])
+        for s, ph in zip(self.sources, d["phases"]):
+            s.phase = float(ph)
+        self.counters["emitted"] = int(d["emitted"])

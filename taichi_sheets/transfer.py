@@ -1,0 +1,178 @@
+"""Particle→grid (Ando Eq. 11, plus the cell mass of Eq. 15 and the density level set) and
+grid→particle (Ando Eq. 16).
+
+P2G is one scatter with a backend-chosen strategy (SPEC §9): on the CPU a two-colour slab scatter
+over the sorted particles (slabs of cells along the slowest axis, wider than the stencil, so slabs
+of one colour never write the same entry: plain load+store, no float atomics, deterministic); on
+GPUs atomics over the sorted particles.
+"""
+
+import math
+
+import taichi as ti
+
+from .funcs import inside, ivec3, lin, ncells, sample_velocity, w_sharp, w_smooth
+
+DENSITY_SUPPORT = 2.0   # × Δx = 4·d0, the radius of Ando Eq. 12
+STENCIL_REACH = 2       # cells a particle's writes reach along the slab axis (faces and centres)
+
+
+@ti.func
+def _acc_face(u: ti.template(), I, a: ti.template(), val, atomic: ti.template()):
+    if ti.static(atomic):
+        ti.atomic_add(u[I][a], val)
+    else:
+        u[I][a] = u[I][a] + val
+
+
+@ti.func
+def _acc_cell(arr: ti.template(), c, val, atomic: ti.template()):
+    if ti.static(atomic):
+        ti.atomic_add(arr[c], val)
+    else:
+        arr[c] = arr[c] + val
+
+
+@ti.func
+def _scatter(dim: ti.template(), atomic: ti.template(), S: ti.template(), p, x: ti.template(), v: ti.template(), m: ti.template(),
+             lvl: ti.template(), dx, res, support, rho_scale, u: ti.template(), uw: ti.template(), cmass: ti.template(), rho: ti.template()):
+    xp, vp, mp = x[p], v[p], m[p]
+    # Eq. 11: support 1.4·Δx·ℓ^(1/d) (radius scales with the particle's level)
+    h = support * dx * ti.pow(ti.cast(lvl[p], ti.f32), 1.0 / dim)
+    hc = h / dx
+    for a in ti.static(range(dim)):
+        g = xp / dx - 0.5
+        g[a] += 0.5
+        lo = ti.Vector([0] * dim)
+        for b in ti.static(range(dim)):
+            lo[b] = ti.cast(ti.ceil(g[b] - hc), ti.i32)
+        for o in ti.grouped(ti.ndrange(*([S] * dim))):
+            I = lo + o
+            ok = True
+            for b in ti.static(range(dim)):
+                if I[b] < 0 or I[b] > res[b] - 1 + (1 if b == a else 0):
+                    ok = False
+            if ok:
+                r2 = ((I - g) * dx).norm_sqr()
+                if r2 < h * h:
+                    wgt = mp * w_sharp(r2, h)
+                    _acc_face(u, I, a, wgt * vp[a], atomic)
+                    _acc_face(uw, I, a, wgt, atomic)
+    # Eq. 15 counts the mass inside each cell
+    I0 = ti.Vector([0] * dim)
+    for b in ti.static(range(dim)):
+        I0[b] = ti.min(ti.max(ti.cast(ti.floor(xp[b] / dx), ti.i32), 0), res[b] - 1)
+    _acc_cell(cmass, lin(dim, I0, res), mp, atomic)
+    # Density level set at cell centres, Eq. 12's kernel; mirror images across the domain walls
+    # make a wall read as liquid continuing, so a tank at rest keeps a flat, exact surface.
+    H = DENSITY_SUPPORT * dx
+    for mask in ti.static(range(2 ** dim)):
+        y = xp
+        use = True
+        for b in ti.static(range(dim)):
+            if ti.static((mask >> b) & 1):
+                L = res[b] * dx
+                if xp[b] < H:
+                    y[b] = -xp[b]
+                elif xp[b] > L - H:
+                    y[b] = 2.0 * L - xp[b]
+                else:
+                    use = False
+        if use:
+            g = y / dx - 0.5
+            lo = ti.Vector([0] * dim)
+            for b in ti.static(range(dim)):
+                lo[b] = ti.cast(ti.ceil(g[b] - DENSITY_SUPPORT), ti.i32)
+            for o in ti.grouped(ti.ndrange(*([5] * dim))):
+                I = lo + o
+                if inside(dim, I, res):
+                    r2 = ((I - g) * dx).norm_sqr()
+                    if r2 < H * H:
+                        _acc_cell(rho, lin(dim, I, res), mp * rho_scale * w_smooth(r2, H), atomic)
+
+
+@ti.kernel
+def _clear(u: ti.types.ndarray(), uw: ti.types.ndarray(), cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
+    for I in ti.grouped(u):
+        u[I] = ti.zero(u[I])
+        uw[I] = ti.zero(uw[I])
+    for c in cmass:
+        cmass[c] = 0.0
+        rho[c] = 0.0
+
+
+@ti.kernel
+def _p2g(dim: ti.template(), atomic: ti.template(), S: ti.template(), x: ti.types.ndarray(),
+         v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(), n: ti.i32,
+         start: ti.types.ndarray(), res: ivec3, dx: ti.f32, support: ti.f32, rho_scale: ti.f32,
+         slab: ti.i32, colour: ti.i32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
+         cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
+    if ti.static(atomic):
+        for p in range(n):
+            _scatter(dim, atomic, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+    else:
+        nk = res[dim - 1]
+        plane = ncells(dim, res) // nk
+        ns = (nk + slab - 1) // slab
+        for k in range((ns - colour + 1) // 2):
+            s = 2 * k + colour
+            c0 = s * slab * plane
+            c1 = ti.min((s + 1) * slab, nk) * plane
+            for p in range(start[c0], start[c1]):
+                _scatter(dim, atomic, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+
+
+@ti.kernel
+def _finish(dim: ti.template(), u: ti.types.ndarray(), uw: ti.types.ndarray(), w: ti.types.ndarray(),
+            valid: ti.types.ndarray()):
+    """Divide by the weight sums; faces no particle reaches wait for extrapolation; closed faces
+    carry the solid's velocity (static: 0)."""
+    for I in ti.grouped(u):
+        for a in ti.static(range(dim)):
+            if w[I][a] <= 0.0:
+                u[I][a] = 0.0
+                valid[I][a] = 1
+            elif uw[I][a] > 0.0:
+                u[I][a] = u[I][a] / uw[I][a]
+                valid[I][a] = 1
+            else:
+                u[I][a] = 0.0
+                valid[I][a] = 0
+
+
+@ti.kernel
+def _g2p(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti.i32, u: ti.types.ndarray(),
+         u_old: ti.types.ndarray(), dx: ti.f32, res: ivec3, alpha: ti.f32):
+    for p in range(n):
+        un = sample_velocity(dim, u, x[p], dx, res)
+        uo = sample_velocity(dim, u_old, x[p], dx, res)
+        # Eq. 16: u_p ← α(u_p + Δu_grid) + (1 − α)·u_grid
+        v[p] = alpha * (v[p] + un - uo) + (1.0 - alpha) * un
+
+
+def stencil(support: float, level_max: int, dim: int) -> int:
+    """Face indices a particle's sharp kernel can reach along one axis."""
+    return int(math.floor(2.0 * support * level_max ** (1.0 / dim))) + 1
+
+
+def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1) -> None:
+    """Eq. 11 on every face, cell masses (Eq. 15) and the density level set; faces left without a
+    particle are marked invalid for extrapolation."""
+    dim = grid.dim
+    S = stencil(support, level_max, dim)
+    reach = max(STENCIL_REACH, (S + 1) // 2)
+    slab = 2 * reach + 1  # wider than one particle's write span, so same-colour slabs never meet
+    _clear(grid.u, grid.uw, grid.cmass, grid.rho)
+    args = (p.x, p.v, p.m, p.level, p.n, cells.start, grid.res3, grid.dx, support,
+            1.0 / grid.rho_full_cell, slab)
+    outs = (grid.u, grid.uw, grid.cmass, grid.rho)
+    if atomic:
+        _p2g(dim, True, S, *args, -1, *outs)
+    else:
+        _p2g(dim, False, S, *args, 0, *outs)
+        _p2g(dim, False, S, *args, 1, *outs)
+    _finish(dim, grid.u, grid.uw, grid.w, grid.valid)
+
+
+def g2p(p, grid, alpha: float) -> None:
+    _g2p(grid.dim, p.x, p.v, p.n, grid.u, grid.u_old, grid.dx, grid.res3, alpha)

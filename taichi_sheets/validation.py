@@ -1,0 +1,65 @@
+"""Validation cases against references no one here wrote (`shared/reference/`)."""
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import SolverParams
+
+
+def reference_dir() -> Path:
+    """`shared/reference` beside the checkout (or $TAICHI_SHEETS_REFERENCE)."""
+    env = os.environ.get("TAICHI_SHEETS_REFERENCE")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parent.parent
+    for cand in (here / "shared" / "reference", here.parent / "shared" / "reference"):
+        if cand.is_dir():
+            return cand
+    raise FileNotFoundError("shared/reference not found beside the checkout; set TAICHI_SHEETS_REFERENCE")
+
+
+def load_csv(name: str) -> dict[str, np.ndarray]:
+    lines = [l for l in (reference_dir() / name).read_text().splitlines() if l and not l.startswith("#")]
+    head = lines[0].split(",")
+    data = np.array([[float(v) for v in l.split(",")] for l in lines[1:]])
+    return {h: data[:, i] for i, h in enumerate(head)}
+
+
+def dam_break_front(cells_per_a: int, T_values=(1.0, 1.5, 2.0, 2.5, 3.0), dim: int = 2, length: float = 5.0,
+                    params: SolverParams = SolverParams(), a: float = 0.146, seed: int = 0) -> dict:
+    """Run the dam break (column a × 2a, slip walls, dry floor) and return the surge front
+    Z = x_front/a at the dimensionless times T = t·√(2g/a). The tank is `length`·a long so the front
+    stays clear of the far wall up to T = 3 (Z ≈ 4.1)."""
+    from .scenes import load_scene
+    from .solver import Simulation
+    scene = load_scene("dam-break", dim, {"a": str(a), "length": str(length), "height": "2.2"})
+    res = int(round(cells_per_a * length))
+    sim = Simulation(scene, params, res=res, seed=seed)
+    tscale = math.sqrt(2 * params.gravity / a)
+    Z, wall, substeps = [], 0.0, 0
+    for T in T_values:
+        t0 = time.perf_counter()
+        st = sim.step(T / tscale - sim.t)
+        wall += time.perf_counter() - t0
+        substeps += st["substeps"]
+        x = sim.p.numpy()["x"]
+        Z.append((float(x[:, 0].max()) + 0.5 * sim.d0) / a)
+    return dict(T=list(T_values), Z=Z, wall_s=wall, sim_s=sim.t, substeps=substeps, particles=sim.p.n,
+                cells=list(sim.cells), cells_per_a=cells_per_a, mass=sim.p.total_mass(), mass0=None)
+
+
+def front_errors(result: dict) -> dict:
+    """Relative front error against the SPH reference and deviation from Martin & Moyce (1952)."""
+    ref = load_csv("dam_break_sph_reference.csv")
+    exp = load_csv("dam_break_martin_moyce_1952.csv")
+    T, Z = np.array(result["T"]), np.array(result["Z"])
+    z_ref = np.interp(T, ref["T"], ref["Z"])
+    sel = exp["a_inch"] == 2.25  # the larger column: the longer series
+    z_exp = np.interp(T, exp["T"][sel], exp["Z"][sel])
+    return dict(err_ref=((Z - z_ref) / z_ref).tolist(), dev_exp=((Z - z_exp) / z_exp).tolist(),
+                z_ref=z_ref.tolist(), z_exp=z_exp.tolist())

@@ -1,0 +1,138 @@
+"""The command line and output contracts of SPEC §7."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from taichi_sheets import cli
+from taichi_sheets import io as cache
+
+RUN = [sys.executable, "-m", "taichi_sheets.cli"]
+
+
+def _cli(args, capsys):
+    rc = cli.main(args)
+    return rc, capsys.readouterr().err.strip()
+
+
+def test_list_names_every_builtin(capsys):
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("hydrostatic", "dam-break", "drop"):
+        assert name in out
+
+
+@pytest.mark.parametrize("args,words", [
+    (["run", "nosuch"], ["nosuch", "dam-break"]),
+    (["run", "dam-break", "--set", "bogus=1"], ["bogus", "cfl"]),
+    (["run", "dam-break", "--res", "0"], ["--res", "[8, 2048]"]),
+    (["run", "dam-break", "--set", "cfl=-1"], ["cfl", "(0.0, 10.0]"]),
+    (["run", "dam-break", "--set", "material.density=0"], ["material.density", "(0.0"]),
+    (["run", "dam-break", "--set", "scene.a=-2"], ["scene 'dam-break'"]),
+    (["run", "dam-break", "--set", "scene.nope=1"], ["scene.nope", "scene.a"]),
+    (["run", "dam-break", "--fps", "nan"], ["--fps"]),
+])
+def test_bad_input_exits_2_with_one_line(args, words, capsys, tmp_path):
+    rc, err = _cli(args + ["--out", str(tmp_path / "o")], capsys)
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def _scene_file(tmp_path, body):
+    f = tmp_path / "scene.py"
+    f.write_text("from taichi_sheets.scene import *\nfrom taichi_sheets.shapes import *\n" + body)
+    return str(f)
+
+
+def test_liquid_outside_domain_and_bad_meshes_exit_2(tmp_path, capsys):
+    f = _scene_file(tmp_path, "def build():\n    return Scene('s', 2, (1.0, 1.0), "
+                              "liquids=[LiquidBody(Sphere((3.0, 3.0), 0.2))])\n")
+    rc, err = _cli(["run", f, "--out", str(tmp_path / "a")], capsys)
+    assert rc == 2 and "outside the domain" in err
+    (tmp_path / "junk.obj").write_text("this is not a mesh\n")
+    for mesh in ("missing.obj", str(tmp_path / "junk.obj")):
+        f = _scene_file(tmp_path, f"def build():\n    return Scene('s', 3, (1, 1, 1), "
+                                  f"liquids=[LiquidBody(Mesh({mesh!r}))])\n")
+        rc, err = _cli(["run", f, "--out", str(tmp_path / "b")], capsys)
+        assert rc == 2 and "mesh" in err and len(err.splitlines()) == 1, err
+
+
+def test_mesh_shape_seeds_its_volume(tmp_path):
+    from taichi_sheets.scene import LiquidBody, Scene
+    from taichi_sheets.shapes import Mesh
+    from taichi_sheets.solver import Simulation
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    m = Mesh(os.path.join(root, "assets", "meshes", "sphere.obj"), offset=(0.5, 0.5, 0.5))
+    sim = Simulation(Scene("m", 3, (1, 1, 1), liquids=[LiquidBody(m)]), res=32)
+    vol = sim.p.n * sim.d0 ** 3
+    assert abs(vol - m._mesh.volume) / m._mesh.volume < 0.05
+
+
+def test_nan_mid_run_exits_1_and_keeps_frames(tmp_path, capsys, monkeypatch):
+    from taichi_sheets.solver import Simulation
+    orig = Simulation.step
+
+    def step(self, dt):
+        if self.frame == 2:  # poison the state after two good frames
+            d = self.p.numpy()
+            d["v"][:5] = np.nan
+            self.p.load(d)
+        return orig(self, dt)
+    monkeypatch.setattr(Simulation, "step", step)
+    out = tmp_path / "nan"
+    rc, err = _cli(["run", "dam-break", "--res", "32", "--frames", "4", "--out", str(out), "--no-render",
+                    "--quiet"], capsys)
+    assert rc == 1 and "NaN" in err and "Hint" in err
+    assert sorted(p.name for p in (out / "particles").iterdir()) == ["0001.ply", "0002.ply"]
+
+
+def test_outputs_follow_the_contract(tmp_path, capsys):
+    import trimesh
+    out = tmp_path / "db"
+    rc, _ = _cli(["run", "dam-break", "--res", "32", "--frames", "3", "--out", str(out), "--seed", "4",
+                  "--quiet"], capsys)
+    assert rc == 0
+    meta = json.loads((out / "scene.json").read_text())
+    assert meta["seed"] == 4 and meta["backend"] == "cpu" and meta["solver"]["cfl"] == 1.0
+    rows = cache.read_stats(out / "stats.jsonl")
+    assert [r["frame"] for r in rows] == [1, 2, 3]
+    for key in ("frame", "time", "wall_s", "substeps", "n_particles", "mass", "volume", "max_speed", "max_cfl"):
+        assert key in rows[0]
+    assert rows[0]["mass"] == rows[-1]["mass"]
+    pc = trimesh.load(out / "particles" / "0003.ply")
+    rec = cache.read_ply(out / "particles" / "0003.ply")
+    assert len(pc.vertices) == rows[-1]["n_particles"] == len(rec)
+    assert np.allclose(pc.vertices[:, 0], rec["x"]) and np.all(rec["z"] == 0)
+    assert np.isclose(rec["mass"].sum(), rows[-1]["mass"], rtol=1e-5)
+    assert (out / "render" / "0003.png").exists()
+
+
+def test_resume_after_kill_continues_from_last_frame(tmp_path):
+    args = ["run", "dam-break", "--res", "32", "--frames", "8", "--no-render", "--quiet", "--seed", "2"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    full = tmp_path / "full"
+    subprocess.run(RUN + args + ["--out", str(full)], check=True, env=env, capture_output=True, timeout=300)
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen(RUN + args + ["--out", str(cut)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while not (cut / "particles" / "0003.ply").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = len(list((cut / "particles").glob("*.ply")))
+    assert 3 <= done < 8
+    r = subprocess.run(RUN + ["run", "dam-break", "--resume", "--out", str(cut), "--quiet"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = cache.read_stats(cut / "stats.jsonl")
+    assert [row["frame"] for row in rows] == list(range(1, 9))
+    a, b = cache.read_ply(full / "particles" / "0008.ply"), cache.read_ply(cut / "particles" / "0008.ply")
+    assert np.array_equal(a, b)  # the resumed run is the uninterrupted one, bit for bit

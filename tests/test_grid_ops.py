@@ -1,0 +1,115 @@
+"""Sorting, P2G/G2P and the pressure projection on cases whose answers are known."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_sheets import transfer
+from taichi_sheets.config import PressureParams, SolverParams
+from taichi_sheets.grid import AIR, LIQUID, Grid
+from taichi_sheets.neighbors import CellSort
+from taichi_sheets.particles import Particles
+from taichi_sheets.pressure import PressureSolver
+from taichi_sheets.scenes import load_scene
+from taichi_sheets.solver import Simulation
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sort_orders_by_cell_and_keeps_attributes(dim):
+    rng = np.random.default_rng(1)
+    res, dx = (7, 5, 6)[:dim], 0.1
+    x = rng.uniform(0, 1, (3000, dim)) * np.array(res) * dx
+    p = Particles(dim, 4000)
+    p.add(x, np.zeros_like(x), m=np.arange(3000, dtype=np.float32))
+    cs = CellSort(dim, res, dx)
+    cs.sort(p)
+    d = p.numpy()
+    cell = np.floor(d["x"] / dx).astype(int)
+    flat = cell[:, 0] + res[0] * cell[:, 1] + (res[0] * res[1] * cell[:, 2] if dim == 3 else 0)
+    assert np.all(np.diff(flat) >= 0)
+    start = cs.start.to_numpy()
+    assert start[-1] == 3000 and np.all(np.bincount(flat, minlength=np.prod(res)) == np.diff(start))
+    orig = d["m"].astype(int)  # mass carried the original index
+    assert np.allclose(d["x"], x[orig].astype(np.float32))
+    for c in np.unique(flat):  # stable within a cell: reproducible runs
+        assert np.all(np.diff(orig[flat == c]) > 0)
+
+
+def _lattice_sim(dim, res, velocity):
+    scene = load_scene("hydrostatic", dim, {"depth": "0.75"})  # tank full to the top
+    sim = Simulation(scene, SolverParams(), res=res)
+    x = sim.p.numpy()["x"].astype(np.float64)
+    sim.p.load(dict(x=x, v=velocity(x), m=np.ones(len(x)), level=np.ones(len(x), int), flags=np.zeros(len(x), int)))
+    return sim, x
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_p2g_g2p_reproduces_uniform_and_linear_fields(dim):
+    A = np.array([[0.3, -0.2, 0.1], [0.5, 0.1, -0.4], [0.2, 0.3, 0.2]])[:dim, :dim]
+    b = np.array([0.7, -1.1, 0.4])[:dim]
+    for field in (lambda x: np.broadcast_to(b, x.shape).copy(), lambda x: x @ A.T + b):
+        sim, _ = _lattice_sim(dim, 16 if dim == 2 else 12, field)
+        sim.cells_sort.sort(sim.p)
+        transfer.p2g(sim.p, sim.cells_sort, sim.grid, 1.4, False)
+        sim.grid.u_old.copy_from(sim.grid.u)
+        transfer.g2p(sim.p, sim.grid, 0.0)  # PIC: particles take the grid's interpolated value
+        d = sim.p.numpy()
+        xs = d["x"].astype(np.float64)
+        interior = np.all((xs > 2 * sim.dx) & (xs < sim.grid.size - 2 * sim.dx), axis=1)
+        err = np.abs(d["v"][interior] - field(xs[interior])).max()
+        assert err < 2e-5 * (1 + np.abs(A).sum()), err
+
+
+def test_projection_leaves_liquid_divergence_free():
+    scene = load_scene("dam-break", 2)
+    # volume control asks for a small uniform divergence on purpose; test the bare projection
+    sim = Simulation(scene, SolverParams(pressure=PressureParams(tol=1e-6, volume_correction=False)), res=48, seed=3)
+    d = sim.p.numpy()
+    rng = np.random.default_rng(0)
+    d["v"] = rng.normal(0, 1.0, d["v"].shape).astype(np.float32)  # a rough field to project
+    sim.p.load(d)
+    sim._speed = float(np.linalg.norm(d["v"], axis=1).max())
+    for _ in range(3):
+        sim.substep(1e-3)
+        umax = float(np.abs(sim.grid.u.to_numpy()).max())
+        div = sim.pressure.max_divergence() / sim.dx  # 1/s
+        assert div <= 1e-5 * umax / sim.dx, (div, umax / sim.dx)
+
+
+def _manufactured_error(n, dim=2):
+    """∇²p = f in a disc/ball of radius R with p = 0 on its edge; p = (R² − r²)·eˣ."""
+    L, R = 1.0, 0.37
+    dx = L / n
+    grid = Grid(dim, (n,) * dim, dx)
+    solver = PressureSolver(grid, PressureParams(tol=1e-10, max_iters=2000))
+    xc = grid.cell_centres()
+    c = np.full(dim, 0.5 * L) + 0.013  # off-centre: no symmetry with the grid
+    d = xc - c
+    r2 = np.sum(d * d, axis=1)
+    phi = np.sqrt(r2) - R
+    exact = (R * R - r2) * np.exp(xc[:, 0])
+    f = np.exp(xc[:, 0]) * (-2 * dim - 4 * d[:, 0] + (R * R - r2))
+    grid.ctype.from_numpy(np.where(phi < 0, LIQUID, AIR).astype(np.int32))
+    grid.rho.from_numpy((0.5 - phi / L).astype(np.float32))  # φ = ½ − ρ: the same zero crossing
+    grid.u.from_numpy(np.zeros(grid.u.shape + (dim,), np.float32))
+    solver.assemble(1.0)
+    b = np.where(phi < 0, -f * dx * dx, 0.0)
+    solver.b.from_numpy(b)
+    iters, res = solver.solve(1e-12 * np.abs(b).max())
+    q = solver.q.to_numpy()
+    inside = phi < 0
+    return float(np.abs(q[inside] - exact[inside]).max()), iters
+
+
+def test_pressure_solve_converges_at_second_order():
+    # (at 128 cells the f32 matrix coefficients set an error floor near 6e-5 and the order drops)
+    errs = [_manufactured_error(n)[0] for n in (16, 32, 64)]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
+    print("manufactured free-surface Poisson: max errors", errs, "observed orders", orders)
+    assert min(orders) > 1.8, orders
+
+
+def test_multigrid_iterations_grow_slowly_with_resolution():
+    it = [_manufactured_error(n)[1] for n in (32, 64, 128)]
+    print("MGPCG iterations to 1e-12 relative residual at 32, 64, 128:", it)
+    assert it[2] < 2.0 * it[0] and it[2] < 80, it

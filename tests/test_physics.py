@@ -1,0 +1,80 @@
+"""Whole-solver checks against analytic solutions and published references."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_sheets.config import SolverParams
+from taichi_sheets.scene import LiquidBody, Nozzle, Scene
+from taichi_sheets.scenes import load_scene
+from taichi_sheets.shapes import Box, Sphere
+from taichi_sheets.solver import Simulation
+from taichi_sheets.validation import dam_break_front, front_errors
+
+
+@pytest.mark.parametrize("dim,res", [(2, 32), (3, 16)])
+def test_hydrostatic_tank_stays_at_rest(dim, res):
+    scene = load_scene("hydrostatic", dim)
+    sim = Simulation(scene, res=res)
+    H = scene.params["depth"]
+    for _ in range(20):
+        st = sim.step(0.1)  # 2 s simulated
+    V0 = sim.pressure.V0
+    assert st["max_speed"] <= 1e-3 * math.sqrt(9.81 * H), st["max_speed"]
+    assert abs(st["volume"] - V0) / V0 <= 0.005
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_free_fall_follows_half_g_t_squared(dim):
+    c = (0.5, 0.8, 0.5)[:dim]
+    scene = Scene("blob", dim, (1.0,) * dim, liquids=[LiquidBody(Sphere(c, 0.08))])
+    sim = Simulation(scene, res=32 if dim == 2 else 24)
+    y0 = sim.p.numpy()["x"][:, 1].mean()
+    for _ in range(6):
+        sim.step(0.05)  # 0.3 s: falls 0.44 m, still clear of the floor
+        drop = y0 - sim.p.numpy()["x"][:, 1].mean()
+        expect = 0.5 * 9.81 * sim.t ** 2
+        assert abs(drop - expect) <= 0.01 * expect, (sim.t, drop, expect)
+
+
+def test_mass_is_conserved_to_round_off_with_emission():
+    scene = Scene("jet", 2, (1.0, 1.0), liquids=[LiquidBody(Box((0.0, 0.0), (1.0, 0.2)))],
+                  emitters=[Nozzle((0.1, 0.6), (2.0, 0.0), 0.05, 0.0, 0.2)])
+    sim = Simulation(scene, res=32)
+    m0 = sim.p.total_mass()
+    for _ in range(8):
+        st = sim.step(0.05)
+    assert st["n_emitted"] > 0
+    assert sim.p.total_mass() == m0 + st["n_emitted"]  # unit masses: exact in f64
+    # the nozzle releases |v|·t·width/d0² particles per unit time
+    expect = 2.0 * 0.2 * (2 * 0.05) / sim.d0 ** 2
+    assert abs(st["n_emitted"] - expect) <= 0.1 * expect, (st["n_emitted"], expect)
+
+
+def test_dam_break_front_matches_reference_and_leads_experiment():
+    r = dam_break_front(16)
+    e = front_errors(r)
+    print("dam break Z", r["Z"], "vs SPH", e["z_ref"], "errors", e["err_ref"], "vs experiment", e["dev_exp"])
+    assert max(abs(v) for v in e["err_ref"]) <= 0.05
+    assert min(e["dev_exp"]) > 0.0  # frictionless solvers run ahead of Martin & Moyce
+
+
+def test_same_seed_reproduces_bit_for_bit():
+    def run():
+        scene = load_scene("dam-break", 2)
+        sim = Simulation(scene, SolverParams(jitter=0.2), res=32, seed=7)
+        for _ in range(3):
+            sim.step(0.02)
+        return sim.p.numpy()["x"]
+    assert np.array_equal(run(), run())
+
+
+def test_absurd_speed_is_a_blow_up_with_a_hint():
+    from taichi_sheets.errors import SimulationError
+    scene = load_scene("dam-break", 2)
+    sim = Simulation(scene, SolverParams(max_speed=5.0), res=32)
+    d = sim.p.numpy()
+    d["v"][0] = np.nan
+    sim.p.load(d)
+    with pytest.raises(SimulationError, match="NaN"):
+        sim.step(0.02)
