@@ -43,8 +43,6 @@ class Grid:
         self.ctype = ti.ndarray(ti.i32, self.nc)   # SOLID / LIQUID / AIR
         self.solid_cell = ti.ndarray(ti.i32, self.nc)  # cell centre inside a static solid
         self.solid_phi = ti.ndarray(ti.f32, fshape)    # node distance to static colliders (m), > 0 open
-        # Eq. 12 normaliser at a cell centre: lattice points sit at ±Δx/4 from it.
-        self.rho_full_cell = full_lattice_density(dim, dx, np.full(dim, 0.5 * dx), 2.0 * dx)
         self._rasterise(solids)
 
     # -- static solids ---------------------------------------------------------------------------

@@ -11,9 +11,8 @@ import math
 
 import taichi as ti
 
-from .funcs import inside, ivec3, lin, ncells, sample_velocity, w_sharp, w_smooth
+from .funcs import inside, ivec3, lin, ncells, sample_velocity, w_sharp
 
-DENSITY_SUPPORT = 2.0   # × Δx = 4·d0, the radius of Ando Eq. 12
 STENCIL_REACH = 2       # cells a particle's writes reach along the slab axis (faces and centres)
 
 
@@ -46,7 +45,7 @@ def _scatter(dim: ti.template(), atomic: ti.template(), S: ti.template(), p, x: 
         lo = ti.Vector([0] * dim)
         for b in ti.static(range(dim)):
             lo[b] = ti.cast(ti.ceil(g[b] - hc), ti.i32)
-        for o in ti.grouped(ti.ndrange(*([S] * dim))):
+        for o in ti.static(ti.grouped(ti.ndrange(*([S] * dim)))):
             I = lo + o
             ok = True
             for b in ti.static(range(dim)):
@@ -63,9 +62,11 @@ def _scatter(dim: ti.template(), atomic: ti.template(), S: ti.template(), p, x: 
     for b in ti.static(range(dim)):
         I0[b] = ti.min(ti.max(ti.cast(ti.floor(xp[b] / dx), ti.i32), 0), res[b] - 1)
     _acc_cell(cmass, lin(dim, I0, res), mp, atomic)
-    # Density level set at cell centres, Eq. 12's kernel; mirror images across the domain walls
-    # make a wall read as liquid continuing, so a tank at rest keeps a flat, exact surface.
-    H = DENSITY_SUPPORT * dx
+    # Density level set at cell centres: quadratic B-spline weights (separable, 3 cells per axis;
+    # a full lattice sums to exactly N0, and a flat half-space reads exactly ½ at its edge, like the
+    # wider Eq. 12 kernel at a quarter of the cost). Mirror images across the domain walls make a
+    # wall read as liquid continuing, so a tank at rest keeps a flat, exact surface.
+    H = 1.5 * dx
     for mask in ti.static(range(2 ** dim)):
         y = xp
         use = True
@@ -80,15 +81,16 @@ def _scatter(dim: ti.template(), atomic: ti.template(), S: ti.template(), p, x: 
                     use = False
         if use:
             g = y / dx - 0.5
-            lo = ti.Vector([0] * dim)
-            for b in ti.static(range(dim)):
-                lo[b] = ti.cast(ti.ceil(g[b] - DENSITY_SUPPORT), ti.i32)
-            for o in ti.grouped(ti.ndrange(*([5] * dim))):
-                I = lo + o
+            base = ti.cast(ti.floor(g + 0.5), ti.i32) - 1
+            fx = g - base
+            wts = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+            for o in ti.static(ti.grouped(ti.ndrange(*([3] * dim)))):
+                I = base + o
                 if inside(dim, I, res):
-                    r2 = ((I - g) * dx).norm_sqr()
-                    if r2 < H * H:
-                        _acc_cell(rho, lin(dim, I, res), mp * rho_scale * w_smooth(r2, H), atomic)
+                    wgt = 1.0
+                    for b in ti.static(range(dim)):
+                        wgt *= wts[o[b]][b]
+                    _acc_cell(rho, lin(dim, I, res), mp * rho_scale * wgt, atomic)
 
 
 @ti.kernel
@@ -164,7 +166,7 @@ def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1) -> Non
     slab = 2 * reach + 1  # wider than one particle's write span, so same-colour slabs never meet
     _clear(grid.u, grid.uw, grid.cmass, grid.rho)
     args = (p.x, p.v, p.m, p.level, p.n, cells.start, grid.res3, grid.dx, support,
-            1.0 / grid.rho_full_cell, slab)
+            1.0 / 2 ** dim, slab)  # N0 = 2^d particles per full cell
     outs = (grid.u, grid.uw, grid.cmass, grid.rho)
     if atomic:
         _p2g(dim, True, S, *args, -1, *outs)

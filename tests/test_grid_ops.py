@@ -113,3 +113,18 @@ def test_multigrid_iterations_grow_slowly_with_resolution():
     it = [_manufactured_error(n)[1] for n in (32, 64, 128)]
     print("MGPCG iterations to 1e-12 relative residual at 32, 64, 128:", it)
     assert it[2] < 2.0 * it[0] and it[2] < 80, it
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_particle_density_reads_one_inside_and_half_at_a_flat_surface(dim):
+    from taichi_sheets.density import Density
+    scene = load_scene("hydrostatic", dim)  # half-full tank: a flat free surface at y = depth
+    sim = Simulation(scene, res=16 if dim == 2 else 12)
+    sim.cells_sort.sort(sim.p)
+    rho = Density(dim, sim.dx).compute(sim.p, sim.cells_sort, sim.grid).to_numpy()[: sim.p.n]
+    xs = sim.p.numpy()["x"]
+    away = np.all((xs > 2 * sim.dx) & (xs < sim.grid.size - 2 * sim.dx), axis=1)
+    deep = away & (xs[:, 1] < scene.params["depth"] - 2 * sim.dx)
+    top = away & (xs[:, 1] > scene.params["depth"] - 0.5 * sim.d0 - 1e-6)
+    assert np.allclose(rho[deep], 1.0, atol=1e-5)
+    assert 0.5 < rho[top].mean() < 0.75  # the top layer sees about half a kernel of neighbours
