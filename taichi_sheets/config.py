@@ -101,13 +101,6 @@ class SolverParams(Validated):
     pressure: PressureParams = field(default_factory=PressureParams)
 
 
-def field_meta(cls, name: str) -> dict:
-    for f in fields(cls):
-        if f.name == name:
-            return dict(f.metadata)
-    raise KeyError(name)
-
-
 def parse_value(key: str, text: str, like: Any) -> Any:
     """Convert `text` to the type of the default `like`; a bad literal names the key."""
     t = text.strip()

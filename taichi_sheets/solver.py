@@ -82,7 +82,6 @@ class Simulation:
         self.atomic = backend.uses_atomics()
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
         self.sources = [NozzleSource(e, self.d0) for e in scene.emitters]
-        self.atomic = backend.uses_atomics()
         self.t = 0.0
         self.frame = 0
         self.profile = False
