@@ -74,7 +74,7 @@ def _jsonable(o):
     return str(o)
 
 
-def append_stats(path, rows: list[dict]) -> None:
+def write_stats(path, rows: list[dict]) -> None:
     """Rewrite stats.jsonl with `rows` (kept in memory; small), atomically."""
     text = "".join(json.dumps(r, default=_jsonable) + "\n" for r in rows)
     _atomic_write(Path(path), text.encode())

@@ -142,7 +142,7 @@ def run(s: RunSettings) -> Path:
                 iio.imwrite(out / "render" / cache.frame_name(sim.frame, "png"),
                             render_particles(x, sim.grid.size, scene.material.color, spacing=sim.d0))
             rows.append(st)
-            cache.append_stats(out / "stats.jsonl", rows)
+            cache.write_stats(out / "stats.jsonl", rows)
             cache.save_checkpoint(out / CHECKPOINT, sim.state())
             sps = st["substeps"] / max(st["wall_s"], 1e-9)
             if prog is not None:
