@@ -2,7 +2,8 @@
 one-line SUMMARY. Installed as `taichi_sheets.demos` (see pyproject.toml)."""
 from importlib import import_module
 
-BUILTIN = {"hydrostatic": "hydrostatic", "dam-break": "dam_break", "drop": "drop"}
+BUILTIN = {"hydrostatic": "hydrostatic", "dam-break": "dam_break", "drop": "drop", "crown": "crown",
+           "sheet": "sheet"}
 
 
 def module(name: str):

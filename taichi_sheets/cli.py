@@ -55,15 +55,14 @@ def _list(params: bool) -> None:
         print(f"{name:12s} {_module(name).SUMMARY}")
     if params:
         from dataclasses import fields
-        from .config import SolverParams, range_text
+        from .config import SolverParams, Validated, range_text
         print("\n--set keys (solver):")
-        for f in fields(SolverParams):
-            if f.name == "pressure":
-                from .config import PressureParams
-                for g in fields(PressureParams):
-                    print(f"  pressure.{g.name:20s} {range_text(g.metadata):28s} {g.metadata.get('doc', '')}")
-            else:
-                print(f"  {f.name:29s} {range_text(f.metadata):28s} {f.metadata.get('doc', '')}")
+        prm = SolverParams()
+        for f in fields(prm):
+            sub = getattr(prm, f.name)
+            for g in (fields(sub) if isinstance(sub, Validated) else [f]):
+                key = f"{f.name}.{g.name}" if g is not f else f.name
+                print(f"  {key:29s} {range_text(g.metadata):28s} {g.metadata.get('doc', '')}")
         print("scene.KEY: the scene's build() arguments (see its file under demos/)")
 
 

@@ -84,6 +84,44 @@ class PressureParams(Validated):
 
 
 @dataclass(frozen=True)
+class SheetParams(Validated):
+    """Thin-sheet preservation (SPEC §1.3–1.5, §2; Ando Eq. 12, 17–24, Alg. 1); defaults [ref]."""
+    prefix = "sheets."
+    enabled: bool = param(True, choices=(True, False), doc="insert and remove particles in thin sheets")
+    radius: float = param(2.0, 1.0, 3.0, unit="Δx",
+                          doc="support of the density (Eq. 12, 4·d0) and covariance (Eq. 17–19) kernels")
+    alpha_surface: float = param(0.7, 0.0, 1.0, lo_open=True,
+                                 doc="α_∂Ω: particles with ρ ≤ α_∂Ω get anisotropy (Eq. 17–19)")
+    beta_thin: float = param(0.2, 0.0, 1.0, lo_open=True, doc="thin if σ3 ≤ β_thin·σ1 in 3D (Eq. 20)")
+    beta_thin_2d: float = param(0.1, 0.0, 1.0, lo_open=True, doc="thin if σ2 ≤ β·σ1 in 2D (Eq. 20)")
+    beta_min: float = param(0.8, 0.1, 2.0, unit="d0",
+                            doc="β_min: shortest pair distance for insertion; empty radius at the midpoint (Eq. 23)")
+    beta_max: float = param(3.5, 1.0, 4.0, unit="d0", doc="β_max: longest pair distance for insertion")
+    poisson_radius: float = param(0.8, 0.1, 2.0, unit="d0",
+                                  doc="inserted particles are at least this far apart (Eq. 21–22)")
+    remove_density: float = param(0.3, 0.0, 1.0, doc="an inserted particle denser than this and not thin "
+                                  "may be removed (Eq. 24)")
+    beta_dist: float = param(0.2, 0.0, 1.0, unit="d0",
+                             doc="β_dist: an inserted particle closer than this to another may be removed (Eq. 24)")
+    remove_probability: float = param(0.5, 0.0, 1.0, doc="chance per substep that a removable particle goes")
+    min_mass: float = param(0.25, 0.0, 0.67, unit="full particles",
+                            doc="lighter particles do not parent insertions, so a sheet that nothing feeds "
+                            "thins out and ruptures instead of hanging forever (SPEC §2)")
+
+
+@dataclass(frozen=True)
+class CorrectionParams(Validated):
+    """Anisotropic position correction (SPEC §4, Ando §5.2 Eq. 18): weak springs even the spacing."""
+    prefix = "correction."
+    enabled: bool = param(True, choices=(True, False), doc="apply the position correction")
+    stiffness: float = param(50.0, 0.0, 1000.0, unit="1/s",
+                             doc="spring stiffness k (the reference program's 50; higher damps motion)")
+    max_stretch: float = param(4.0, 1.0, 100.0, doc="clamp of the frame stretch σ1/σk (std-dev ratio) in G_i")
+    resample_radius: float = param(1.0, 0.5, 4.0, unit="particle radii",
+                                   doc="sharp-kernel support of the velocity re-sampling")
+
+
+@dataclass(frozen=True)
 class SolverParams(Validated):
     """One FLIP/PIC liquid solver, SPEC §1; defaults are the paper's and the reference program's."""
     cfl: float = param(1.0, 0.0, 10.0, lo_open=True, unit="cells per substep",
@@ -99,6 +137,8 @@ class SolverParams(Validated):
     max_speed: float = param(1000.0, 0.0, None, lo_open=True, unit="m/s",
                              doc="particle speed above which the run is a blow-up")
     pressure: PressureParams = field(default_factory=PressureParams)
+    sheets: SheetParams = field(default_factory=SheetParams)
+    correction: CorrectionParams = field(default_factory=CorrectionParams)
 
 
 def parse_value(key: str, text: str, like: Any) -> Any:
@@ -166,4 +206,6 @@ def to_dict(obj) -> dict:
 def from_dict(d: dict) -> SolverParams:
     d = dict(d)
     pr = PressureParams(**d.pop("pressure", {}))
-    return SolverParams(pressure=pr, **d)
+    sh = SheetParams(**d.pop("sheets", {}))
+    co = CorrectionParams(**d.pop("correction", {}))
+    return SolverParams(pressure=pr, sheets=sh, correction=co, **d)

@@ -128,3 +128,96 @@ def sample_nodes(dim: ti.template(), phi: ti.template(), x, dx, res):
                     dw *= f[b] if o[b] == 1 else 1.0 - f[b]
             grad[c] += (dw if o[c] == 1 else -dw) * pv
     return val, grad
+
+
+@ti.func
+def sym_eig(dim: ti.template(), A):
+    """Eigen-decomposition of a symmetric d×d matrix by cyclic Jacobi rotations, eigenvalues sorted
+    σ1 ≥ … ≥ σd with eigenvectors as the columns of V. (`ti.sym_eig` returns wrong vectors for
+    block-diagonal 3×3 input, which an axis-aligned lattice's covariance is.)"""
+    V = ti.Matrix.identity(ti.f32, dim)
+    for _ in ti.static(range(6 if dim == 3 else 1)):
+        for pq in ti.static([(0, 1), (0, 2), (1, 2)] if dim == 3 else [(0, 1)]):
+            p, q = ti.static(pq[0], pq[1])
+            apq = A[p, q]
+            if ti.abs(apq) > 1e-30 + 1e-12 * (ti.abs(A[p, p]) + ti.abs(A[q, q])):
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = 1.0 / (ti.abs(theta) + ti.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / ti.sqrt(t * t + 1.0)
+                s = t * c
+                J = ti.Matrix.identity(ti.f32, dim)
+                J[p, p] = c
+                J[q, q] = c
+                J[p, q] = s
+                J[q, p] = -s
+                A = J.transpose() @ A @ J
+                V = V @ J
+    ev = ti.Vector([A[k, k] for k in ti.static(range(dim))])
+    for _ in ti.static(range(dim - 1)):  # bubble sort, descending
+        for k in ti.static(range(dim - 1)):
+            if ev[k] < ev[k + 1]:
+                tmp = ev[k]
+                ev[k] = ev[k + 1]
+                ev[k + 1] = tmp
+                for r in ti.static(range(dim)):
+                    tv = V[r, k]
+                    V[r, k] = V[r, k + 1]
+                    V[r, k + 1] = tv
+    return ev, V
+
+
+@ti.func
+def hash01(a, b, c):
+    """A reproducible uniform number in [0, 1) from three integers (PCG-style mixing): random
+    decisions that do not depend on thread order."""
+    h = ti.cast(a, ti.u32) * ti.u32(747796405) + ti.cast(b, ti.u32) * ti.u32(2891336453) + \
+        ti.cast(c, ti.u32) * ti.u32(277803737) + ti.u32(1442695041)
+    h = ((h >> ((h >> ti.u32(28)) + ti.u32(4))) ^ h) * ti.u32(277803737)
+    h = (h >> ti.u32(22)) ^ h
+    return ti.cast(h >> ti.u32(8), ti.f32) / 16777216.0
+
+
+@ti.func
+def rows_begin(dim: ti.template(), y, h, dx, res):
+    """Start a neighbour gather around y with radius h over the cell-sorted particles: the cells a
+    ball of radius h can touch form rows along x, and the particles of a row of cells are
+    contiguous in the sort, so a gather is a few contiguous ranges. Returns the number of rows
+    (the loop bound for `row_particles`) and the lowest row index."""
+    lo = ti.Vector([0] * dim)
+    nrow = 1
+    for b in ti.static(range(1, dim)):
+        lo[b] = ti.max(ti.cast(ti.floor((y[b] - h) / dx), ti.i32), 0)
+        hi = ti.min(ti.cast(ti.floor((y[b] + h) / dx), ti.i32), res[b] - 1)
+        nrow *= ti.max(hi - lo[b] + 1, 0)
+    return nrow, lo
+
+
+@ti.func
+def row_particles(dim: ti.template(), k, lo, y, h, dx, res, start: ti.template()):
+    """Particle range [p0, p1) of row k of a gather begun by `rows_begin`, clipped along x to the
+    ball (rows the ball misses are empty)."""
+    y_lo = lo
+    J = lo
+    rem = k
+    for b in ti.static(range(1, dim)):
+        hi = ti.min(ti.cast(ti.floor((y[b] + h) / dx), ti.i32), res[b] - 1)
+        span = hi - y_lo[b] + 1
+        J[b] = y_lo[b] + rem % span
+        rem = rem // span
+    d2 = 0.0
+    for b in ti.static(range(1, dim)):
+        t = ti.max(ti.max(J[b] * dx - y[b], y[b] - (J[b] + 1) * dx), 0.0)
+        d2 += t * t
+    p0, p1 = 0, 0
+    if d2 < h * h:
+        rx = ti.sqrt(h * h - d2)
+        a = ti.max(ti.cast(ti.floor((y[0] - rx) / dx), ti.i32), 0)
+        e = ti.min(ti.cast(ti.floor((y[0] + rx) / dx), ti.i32), res[0] - 1)
+        if a <= e:
+            J[0] = a
+            p0 = start[lin(dim, J, res)]
+            J[0] = e
+            p1 = start[lin(dim, J, res) + 1]
+    return p0, p1

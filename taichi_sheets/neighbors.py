@@ -1,7 +1,8 @@
 """The cell-sorted neighbour structure (SPEC §1.1): counting sort plus prefix sum.
 
 After `sort`, particles are stored in cell order (x fastest, last axis slowest) and the particles of
-flat cell c are [start[c], start[c+1]). Every neighbour query and every slab scatter uses it. Within
+flat cell c are [start[c], start[c+1]). Particles flagged DEAD (removed by the sheet stage) are
+binned past the last cell and dropped, so the sort is also the compaction. Every neighbour query and every slab scatter uses it. Within
 a cell the previous order is kept (a stable sort), so a run is reproducible bit for bit despite the
 parallel atomic counting.
 """
@@ -9,20 +10,23 @@ parallel atomic counting.
 import taichi as ti
 
 from .funcs import ivec3, lin
+from .particles import ATTRS, DEAD
 
 SCAN_BLOCK = 1024
 
 
 @ti.kernel
-def _count(dim: ti.template(), x: ti.types.ndarray(), n: ti.i32, inv_dx: ti.f32, res: ivec3,
-           count: ti.types.ndarray(), pcell: ti.types.ndarray(), rank: ti.types.ndarray(), nc: ti.i32):
-    for c in range(nc):
+def _count(dim: ti.template(), x: ti.types.ndarray(), fl: ti.types.ndarray(), dead: ti.i32, n: ti.i32,
+           inv_dx: ti.f32, res: ivec3, count: ti.types.ndarray(), pcell: ti.types.ndarray(), rank: ti.types.ndarray(), nc: ti.i32):
+    for c in range(nc + 1):
         count[c] = 0
     for p in range(n):
         I = ti.Vector([0] * dim)
         for a in ti.static(range(dim)):
             I[a] = ti.min(ti.max(ti.cast(ti.floor(x[p][a] * inv_dx), ti.i32), 0), res[a] - 1)
         c = lin(dim, I, res)
+        if fl[p] & dead:
+            c = nc
         pcell[p] = c
         rank[p] = ti.atomic_add(count[c], 1)
 
@@ -51,8 +55,9 @@ def _exclusive_scan(count: ti.types.ndarray(), start: ti.types.ndarray(), bsum: 
 
 @ti.kernel
 def _place(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-           fl: ti.types.ndarray(), x2: ti.types.ndarray(), v2: ti.types.ndarray(), m2: ti.types.ndarray(),
-           lvl2: ti.types.ndarray(), fl2: ti.types.ndarray(), n: ti.i32, pcell: ti.types.ndarray(),
+           fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(), x2: ti.types.ndarray(),
+           v2: ti.types.ndarray(), m2: ti.types.ndarray(), lvl2: ti.types.ndarray(), fl2: ti.types.ndarray(),
+           st2: ti.types.ndarray(), ax2: ti.types.ndarray(), n: ti.i32, pcell: ti.types.ndarray(),
            rank: ti.types.ndarray(), start: ti.types.ndarray(), src: ti.types.ndarray(), nc: ti.i32):
     for p in range(n):
         src[start[pcell[p]] + rank[p]] = p
@@ -64,13 +69,15 @@ def _place(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), 
                 src[j + 1] = src[j]
                 j -= 1
             src[j + 1] = key
-    for d in range(n):
+    for d in range(start[nc]):  # the dead, binned past the last cell, are left behind
         s = src[d]
         x2[d] = x[s]
         v2[d] = v[s]
         m2[d] = m[s]
         lvl2[d] = lvl[s]
         fl2[d] = fl[s]
+        st2[d] = st[s]
+        ax2[d] = ax[s]
 
 
 class CellSort:
@@ -80,8 +87,8 @@ class CellSort:
         self.nc = 1
         for r in res:
             self.nc *= r
-        self.count = ti.ndarray(ti.i32, self.nc)
-        self.start = ti.ndarray(ti.i32, self.nc + 1)
+        self.count = ti.ndarray(ti.i32, self.nc + 1)   # particles per cell; [nc] counts the dead
+        self.start = ti.ndarray(ti.i32, self.nc + 2)   # first particle of each cell; [nc] = alive
         self.bsum = ti.ndarray(ti.i32, self.nc // SCAN_BLOCK + 2)
         self.cap = 0
 
@@ -92,12 +99,14 @@ class CellSort:
             self.rank = ti.ndarray(ti.i32, cap)
             self.src = ti.ndarray(ti.i32, cap)
 
-    def sort(self, p) -> None:
-        """Reorder particles `p` into cell order and rebuild `start`."""
+    def sort(self, p, dead: int = 0, drop: bool = True) -> None:
+        """Reorder particles `p` into cell order, rebuild `start`, and drop the `dead` particles
+        flagged DEAD (their number is known to the caller, so no read-back is needed). With
+        drop=False the flags are not read (the thin-sheet candidates store an index there)."""
         self._ensure(p.capacity)
-        _count(self.dim, p.x, p.n, 1.0 / self.dx, self.res, self.count, self.pcell, self.rank, self.nc)
-        _exclusive_scan(self.count, self.start, self.bsum, self.nc)
-        f, b = p.front, p.back
-        _place(f["x"], f["v"], f["m"], f["level"], f["flags"], b["x"], b["v"], b["m"], b["level"], b["flags"],
-               p.n, self.pcell, self.rank, self.start, self.src, self.nc)
+        _count(self.dim, p.x, p.flags, DEAD if drop else 0, p.n, 1.0 / self.dx, self.res, self.count, self.pcell, self.rank, self.nc)
+        _exclusive_scan(self.count, self.start, self.bsum, self.nc + 1)
+        _place(*(p.front[a] for a in ATTRS), *(p.back[a] for a in ATTRS), p.n, self.pcell, self.rank, self.start,
+               self.src, self.nc)
         p.swap()
+        p.n -= dead

@@ -9,21 +9,29 @@ import numpy as np
 import taichi as ti
 
 # flags bits
-EMITTED = 1
+EMITTED = 1       # came from a nozzle
+INSERTED = 2      # inserted by sheet preservation (Ando Alg. 1); only these may be removed (Eq. 24)
+THIN = 4          # the local distribution is flat (Eq. 20), set each substep by the sheet stage
+SURFACE = 8       # ρ ≤ α_∂Ω (Eq. 12) and anisotropy computed, set each substep
+DEAD = 16         # removed this substep (mass 0); the next sort drops it
+TRANSIENT = THIN | SURFACE
 
-ATTRS = ("x", "v", "m", "level", "flags")
+ATTRS = ("x", "v", "m", "level", "flags", "stretch", "axes")
 
 
 @ti.kernel
 def _copy_in(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-             fl: ti.types.ndarray(), sx: ti.types.ndarray(), sv: ti.types.ndarray(), sm: ti.types.ndarray(),
-             sl: ti.types.ndarray(), sf: ti.types.ndarray(), offset: ti.i32, k: ti.i32):
+             fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(), sx: ti.types.ndarray(),
+             sv: ti.types.ndarray(), sm: ti.types.ndarray(), sl: ti.types.ndarray(), sf: ti.types.ndarray(),
+             sst: ti.types.ndarray(), sax: ti.types.ndarray(), offset: ti.i32, k: ti.i32):
     for i in range(k):
         x[offset + i] = sx[i]
         v[offset + i] = sv[i]
         m[offset + i] = sm[i]
         lvl[offset + i] = sl[i]
         fl[offset + i] = sf[i]
+        st[offset + i] = sst[i]
+        ax[offset + i] = sax[i]
 
 
 @ti.kernel
@@ -57,7 +65,10 @@ def _mass_sum(m: ti.types.ndarray(), n: ti.i32, part: ti.types.ndarray()) -> ti.
 
 class Particles:
     """Position x (m), velocity v (m/s), mass m (in full-particle units: 1 for a lattice particle),
-    level ℓ (base particles it stands for, SPEC §1), flags (bits)."""
+    level ℓ (base particles it stands for, SPEC §1), flags (bits above), and the anisotropy of the
+    local distribution (Ando Eq. 17–19): stretch = eigenvalues σ1 ≥ … ≥ σd of the covariance (m²)
+    and axes = its eigenvectors as columns (identity and the isotropic lattice value off the surface).
+    The surface mesher and the position correction read them."""
 
     def __init__(self, dim: int, capacity: int = 1024):
         self.dim = dim
@@ -67,8 +78,10 @@ class Particles:
         self._stats = ti.ndarray(ti.f32, 2)
 
     def _make(self, cap):
-        return dict(x=ti.Vector.ndarray(self.dim, ti.f32, cap), v=ti.Vector.ndarray(self.dim, ti.f32, cap),
-                    m=ti.ndarray(ti.f32, cap), level=ti.ndarray(ti.i32, cap), flags=ti.ndarray(ti.i32, cap))
+        d = self.dim
+        return dict(x=ti.Vector.ndarray(d, ti.f32, cap), v=ti.Vector.ndarray(d, ti.f32, cap),
+                    m=ti.ndarray(ti.f32, cap), level=ti.ndarray(ti.i32, cap), flags=ti.ndarray(ti.i32, cap),
+                    stretch=ti.Vector.ndarray(d, ti.f32, cap), axes=ti.Matrix.ndarray(d, d, ti.f32, cap))
 
     def _alloc(self, cap):
         keep = self.numpy() if self.n else None
@@ -89,7 +102,7 @@ class Particles:
         """After a gather into `back`, make it current (the sort's double buffer)."""
         self.front, self.back = self.back, self.front
 
-    def add(self, x, v, m=None, level=None, flags=None):
+    def add(self, x, v, m=None, level=None, flags=None, stretch=None, axes=None):
         x = np.asarray(x, np.float32).reshape(-1, self.dim)
         k = len(x)
         if k == 0:
@@ -98,15 +111,22 @@ class Particles:
         m = np.ones(k, np.float32) if m is None else np.broadcast_to(np.asarray(m, np.float32), (k,))
         level = np.ones(k, np.int32) if level is None else np.broadcast_to(np.asarray(level, np.int32), (k,))
         flags = np.zeros(k, np.int32) if flags is None else np.broadcast_to(np.asarray(flags, np.int32), (k,))
-        if self.n + k > self.capacity:
-            self._alloc(int(max(self.n + k, 1.5 * self.capacity)))
+        stretch = np.ones((k, self.dim), np.float32) if stretch is None else \
+            np.broadcast_to(np.asarray(stretch, np.float32), (k, self.dim))
+        axes = np.broadcast_to(np.eye(self.dim, dtype=np.float32), (k, self.dim, self.dim)) if axes is None else \
+            np.broadcast_to(np.asarray(axes, np.float32), (k, self.dim, self.dim))
+        self.reserve(self.n + k)
         st = self._make(k)
-        for name, arr in zip(ATTRS, (x, v, m, level, flags)):
+        for name, arr in zip(ATTRS, (x, v, m, level, flags, stretch, axes)):
             st[name].from_numpy(np.ascontiguousarray(arr))
         f = self.front
-        _copy_in(f["x"], f["v"], f["m"], f["level"], f["flags"], st["x"], st["v"], st["m"], st["level"],
-                 st["flags"], self.n, k)
+        _copy_in(*(f[a] for a in ATTRS), *(st[a] for a in ATTRS), self.n, k)
         self.n += k
+
+    def reserve(self, n: int) -> None:
+        """Make room for n particles (grows by half again, so repeated growth stays rare)."""
+        if n > self.capacity:
+            self._alloc(int(max(n, 1.5 * self.capacity)))
 
     def numpy(self) -> dict[str, np.ndarray]:
         return {name: self.front[name].to_numpy()[: self.n] for name in ATTRS}
@@ -116,7 +136,7 @@ class Particles:
         if len(d["x"]) > self.capacity:
             self.capacity = 0
             self._alloc(len(d["x"]))
-        self.add(d["x"], d["v"], d["m"], d["level"], d["flags"])
+        self.add(d["x"], d["v"], d["m"], d["level"], d["flags"], d.get("stretch"), d.get("axes"))
 
     def speed_stats(self) -> tuple[float, int]:
         if self.n == 0:

@@ -11,6 +11,7 @@ import taichi as ti
 from . import advect as advection
 from . import backend, extrapolate, forces, transfer
 from .config import SolverParams
+from .correction import Correction
 from .emitters import NozzleSource
 from .errors import ConfigError, SimulationError
 from .grid import Grid, classify
@@ -18,9 +19,11 @@ from .neighbors import CellSort
 from .particles import EMITTED, Particles
 from .pressure import PressureSolver
 from .scene import Scene
+from .sheets import Sheets
 from .shapes import union_sdf
 
-STAGES = ("emit", "sort", "p2g", "classify", "forces", "pressure", "extrapolate", "g2p", "advect")
+STAGES = ("emit", "sort", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "pressure",
+          "extrapolate", "g2p", "advect")
 
 
 def grid_resolution(size, res: int) -> tuple[float, tuple[int, ...]]:
@@ -82,11 +85,14 @@ class Simulation:
         self.atomic = backend.uses_atomics()
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
         self.sources = [NozzleSource(e, self.d0) for e in scene.emitters]
+        self.sheets = Sheets(self.dim, self.grid, params.sheets, self.seed)
+        self.correction = Correction(self.dim, self.grid, params.correction)
         self.t = 0.0
         self.frame = 0
         self.profile = False
         self.timers = {s: 0.0 for s in STAGES}
         self.counters = dict(substeps=0, emitted=0)
+        self._frame_counts = dict(n_inserted=0, n_removed=0)
         self._frame_cfl = 0.0
         self._speed = self.p.speed_stats()[0]
         self._check_state()
@@ -153,6 +159,7 @@ class Simulation:
             return
         with self._stage("sort"):
             self.cells_sort.sort(p)                                    # §1.1 counting sort, shared
+        self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
         with self._stage("p2g"):
             transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic)  # Eq. 11 (+ Eq. 15 mass)
         with self._stage("classify"):
@@ -183,6 +190,33 @@ class Simulation:
             raise SimulationError(f"blow-up at t = {self.t:.4g} s: {what}. Hint: lower cfl (now {prm.cfl:g}, "
                                   "--set cfl=0.5), raise pressure.max_iters, or check the scene's inputs")
 
+    def _preserve_sheets(self, dt: float) -> None:
+        """SPEC §1.3–1.5 and §1.13 on one sorted snapshot: density and anisotropy, removal (Eq. 24),
+        insertion candidates (Alg. 1), the position correction (§4), then the new particles; one
+        more sort drops the removed and bins the moved and the new."""
+        p, sh, prm = self.p, self.sheets, self.params
+        if not (prm.sheets.enabled or prm.correction.enabled):
+            return
+        with self._stage("anisotropy"):
+            sh.analyse(p, self.cells_sort)                             # Eq. 12, 17–20
+        removed = inserted = 0
+        if prm.sheets.enabled:
+            with self._stage("sheets"):
+                removed = sh.remove(p)                                 # Eq. 24, mass to a neighbour
+                sh.select(p, self.cells_sort)                          # Alg. 1, Eq. 21–23
+        if prm.correction.enabled:
+            with self._stage("correction"):
+                self.correction.apply(p, self.cells_sort, sh.nrm, dt)  # §4 springs + re-sampling
+        if prm.sheets.enabled:
+            with self._stage("sheets"):
+                inserted = sh.append(p)
+        sh.steps += 1
+        self._frame_counts["n_inserted"] += inserted
+        self._frame_counts["n_removed"] += removed
+        if removed or inserted or prm.correction.enabled:
+            with self._stage("resort"):
+                self.cells_sort.sort(p, dead=removed)
+
     def _emit(self, dt: float) -> None:
         for src in self.sources:
             out = src.emit(self.t, dt)
@@ -208,7 +242,15 @@ class Simulation:
             "volume": self.pressure.last.get("volume", 0.0), "max_speed": self._speed,
             "max_cfl": self._frame_cfl, "cg_iters": iters,
             "cg_residual": self.pressure.last.get("residual", 0.0), "n_emitted": self.counters["emitted"],
+            "n_thin": self.sheets.n_thin() if self.p.n and (self.params.sheets.enabled or
+                                                           self.params.correction.enabled) else 0,
+            **self._take_frame_counts(),
         }
+
+    def _take_frame_counts(self) -> dict:
+        out = dict(self._frame_counts)
+        self._frame_counts = dict(n_inserted=0, n_removed=0)
+        return out
 
     def particles_numpy(self) -> dict:
         return self.p.numpy()
@@ -219,11 +261,11 @@ class Simulation:
         d.update(t=np.float64(self.t), frame=np.int64(self.frame), speed=np.float64(self._speed),
                  V0=np.float64(self.pressure.V0 if self.pressure.V0 is not None else np.nan),
                  y=np.float64(self.pressure.y), phases=np.array([s.phase for s in self.sources], float),
-                 emitted=np.int64(self.counters["emitted"]))
+                 emitted=np.int64(self.counters["emitted"]), sheet_steps=np.int64(self.sheets.steps))
         return d
 
     def load_state(self, d) -> None:
-        self.p.load({k: d[f"p_{k}"] for k in ("x", "v", "m", "level", "flags")})
+        self.p.load({k: d[f"p_{k}"] for k in ("x", "v", "m", "level", "flags", "stretch", "axes") if f"p_{k}" in d})
         self.t, self.frame, self._speed = float(d["t"]), int(d["frame"]), float(d["speed"])
         v0 = float(d["V0"])
         self.pressure.V0 = None if math.isnan(v0) else v0
@@ -231,3 +273,4 @@ class Simulation:
         for s, ph in zip(self.sources, d["phases"]):
             s.phase = float(ph)
         self.counters["emitted"] = int(d["emitted"])
+        self.sheets.steps = int(d["sheet_steps"]) if "sheet_steps" in d else 0

@@ -63,3 +63,29 @@ def front_errors(result: dict) -> dict:
     z_exp = np.interp(T, exp["T"][sel], exp["Z"][sel])
     return dict(err_ref=((Z - z_ref) / z_ref).tolist(), dev_exp=((Z - z_exp) / z_exp).tolist(),
                 z_ref=z_ref.tolist(), z_exp=z_exp.tolist())
+
+
+def sheet_coverage(x: np.ndarray, radius: float, centre, r_in: float, r_out: float, axis: int = 1,
+                   spacing: float | None = None) -> float:
+    """Sheet integrity: the fraction of an annulus r_in ≤ r ≤ r_out (m) around `centre` in the plane
+    normal to `axis` (a fine raster, spacing radius/2) that lies within `radius` of some particle
+    projected onto that plane. 1 = an unbroken sheet, 0 = nothing there. In 2D the "annulus" is
+    the two segments r_in ≤ |x − c| ≤ r_out along the other axis."""
+    from scipy.spatial import cKDTree
+    x = np.asarray(x, float)
+    keep = [a for a in range(x.shape[1]) if a != axis]
+    c = np.asarray(centre, float)[keep]
+    h = spacing or 0.5 * radius
+    if len(keep) == 1:
+        t = np.arange(r_in, r_out, h)
+        pts = np.concatenate([c[0] + t, c[0] - t])[:, None]
+    else:
+        ax = np.arange(-r_out, r_out + h, h)
+        g = np.stack(np.meshgrid(ax, ax, indexing="ij"), -1).reshape(-1, 2)
+        r = np.linalg.norm(g, axis=1)
+        pts = c + g[(r >= r_in) & (r <= r_out)]
+    if len(x) == 0 or len(pts) == 0:
+        return 0.0
+    tree = cKDTree(x[:, keep])
+    d, _ = tree.query(pts, distance_upper_bound=radius)
+    return float(np.mean(np.isfinite(d)))

@@ -8,7 +8,7 @@ from taichi_sheets import transfer
 from taichi_sheets.config import PressureParams, SolverParams
 from taichi_sheets.grid import AIR, LIQUID, Grid
 from taichi_sheets.neighbors import CellSort
-from taichi_sheets.particles import Particles
+from taichi_sheets.particles import DEAD, Particles
 from taichi_sheets.pressure import PressureSolver
 from taichi_sheets.scenes import load_scene
 from taichi_sheets.solver import Simulation
@@ -27,12 +27,18 @@ def test_sort_orders_by_cell_and_keeps_attributes(dim):
     cell = np.floor(d["x"] / dx).astype(int)
     flat = cell[:, 0] + res[0] * cell[:, 1] + (res[0] * res[1] * cell[:, 2] if dim == 3 else 0)
     assert np.all(np.diff(flat) >= 0)
-    start = cs.start.to_numpy()
+    start = cs.start.to_numpy()[: cs.nc + 1]
     assert start[-1] == 3000 and np.all(np.bincount(flat, minlength=np.prod(res)) == np.diff(start))
     orig = d["m"].astype(int)  # mass carried the original index
     assert np.allclose(d["x"], x[orig].astype(np.float32))
     for c in np.unique(flat):  # stable within a cell: reproducible runs
         assert np.all(np.diff(orig[flat == c]) > 0)
+    # particles flagged DEAD are dropped by the next sort (the sort is the compaction)
+    d["flags"] = np.where(d["m"] % 3 == 0, DEAD, 0).astype(np.int32)
+    p.load(d)
+    cs.sort(p, dead=int((d["flags"] == DEAD).sum()))
+    kept = p.numpy()
+    assert p.n == 2000 and np.all(kept["m"] % 3 != 0) and np.all(kept["flags"] == 0)
 
 
 def _lattice_sim(dim, res, velocity):

@@ -1,0 +1,124 @@
+"""Anisotropic position correction (SPEC §4, Ando §5.2 Eq. 18): weak springs between particles
+closer than their mean radius keep the spacing even, then each moved particle re-samples its
+velocity from its neighbours with the sharp kernel.
+
+In the anisotropic version the separation is measured in i's stretched frame,
+s = ½(I + G_i)(x_i − x_j), G_i = R diag(σ1/σk)^½ Rᵀ clamped at `max_stretch`, so neighbours across a
+flat distribution look farther away and the springs mostly act along the sheet. At the surface the
+outward component is removed (the correction adds no volume); in a thin sheet the whole normal
+component is, so the sheet is not pushed apart into two layers.
+"""
+import taichi as ti
+
+from .funcs import ivec3, row_particles, rows_begin, w_sharp, w_smooth
+from .particles import SURFACE, THIN
+
+MAX_STEP = 0.1  # largest relaxation per substep, dt·k: a spring stiffer than 1/dt would overshoot
+
+
+@ti.kernel
+def _offsets(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+             fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
+             nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, d0: ti.f32,
+             dt: ti.f32, k: ti.f32, max_stretch: ti.f32, dxc: ti.types.ndarray()):
+    for i in range(n):
+        xi = x[i]
+        r_i = d0 * ti.pow(ti.cast(lvl[i], ti.f32), 1.0 / dim)
+        R = axes[i]
+        g = ti.Vector([0.0] * dim)
+        for a in ti.static(range(dim)):
+            g[a] = ti.min(ti.sqrt(1.0 / ti.max(stretch[i][a], 1e-12)), max_stretch)
+        M = 0.5 * ti.Matrix.identity(ti.f32, dim)      # ½(I + G_i), G_i = Σ g_a r_a r_aᵀ
+        for a in ti.static(range(dim)):
+            col = ti.Vector([R[b, a] for b in ti.static(range(dim))])
+            M += 0.5 * g[a] * col.outer_product(col)
+        disp = ti.Vector([0.0] * dim)
+        if m[i] > 0.0:
+            nr, lo = rows_begin(dim, xi, r_i, dx, res)
+            for row in range(nr):
+                p0, p1 = row_particles(dim, row, lo, xi, r_i, dx, res, start)
+                for j in range(p0, p1):
+                    if j != i and m[j] > 0.0:
+                        rbar = 0.5 * (r_i + d0 * ti.pow(ti.cast(lvl[j], ti.f32), 1.0 / dim))
+                        s = M @ (xi - x[j])
+                        ds2 = s.norm_sqr()
+                        if ds2 < rbar * rbar and ds2 > 1e-8 * rbar * rbar:
+                            ds = ti.sqrt(ds2)
+                            disp += w_smooth(ds2, rbar) * rbar * s / ds   # Eq. 18 spring
+        disp *= ti.min(dt * k, MAX_STEP)
+        f = fl[i]
+        if (f & THIN) != 0:
+            e = ti.Vector([R[b, dim - 1] for b in ti.static(range(dim))])  # sheet normal
+            disp -= disp.dot(e) * e
+        elif (f & SURFACE) != 0:
+            nv = nrm[i]
+            out = disp.dot(nv)
+            if out > 0.0:
+                disp -= out * nv
+        L = disp.norm()
+        if L > r_i:
+            disp *= r_i / L
+        dxc[i] = disp
+
+
+@ti.kernel
+def _resample(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
+              lvl: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, d0: ti.f32,
+              factor: ti.f32, dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
+    """Sharp-kernel velocity at each moved particle's new position (u(x_i) ≈ u_i near a particle)."""
+    moved = 0
+    for i in range(n):
+        vi = v[i]
+        if dxc[i].norm_sqr() > 0.0:
+            moved += 1
+            y = x[i] + dxc[i]
+            h = factor * d0 * ti.pow(ti.cast(lvl[i], ti.f32), 1.0 / dim)
+            sw = 0.0
+            su = ti.Vector([0.0] * dim)
+            nr, lo = rows_begin(dim, y, h, dx, res)
+            for row in range(nr):
+                p0, p1 = row_particles(dim, row, lo, y, h, dx, res, start)
+                for j in range(p0, p1):
+                    w = m[j] * w_sharp((x[j] - y).norm_sqr(), h)
+                    sw += w
+                    su += w * v[j]
+            if sw > 0.0:
+                vi = su / sw
+        vnew[i] = vi
+    return moved
+
+
+@ti.kernel
+def _apply(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti.i32, dxc: ti.types.ndarray(),
+           vnew: ti.types.ndarray(), res: ivec3, dx: ti.f32, margin: ti.f32):
+    for i in range(n):
+        xn = x[i] + dxc[i]
+        for a in ti.static(range(dim)):
+            xn[a] = ti.min(ti.max(xn[a], margin), res[a] * dx - margin)
+        x[i] = xn
+        v[i] = vnew[i]
+
+
+class Correction:
+    def __init__(self, dim: int, grid, params):
+        self.dim, self.grid, self.prm = dim, grid, params
+        self.cap = 0
+        self.moved = 0
+
+    def _ensure(self, cap):
+        if cap > self.cap:
+            self.cap = cap
+            self.dxc = ti.Vector.ndarray(self.dim, ti.f32, cap)   # correction displacement (m)
+            self.vnew = ti.Vector.ndarray(self.dim, ti.f32, cap)  # re-sampled velocity (m/s)
+
+    def apply(self, p, cells, nrm, dt: float) -> None:
+        """Springs from the sorted positions, velocity re-sampling, then the move (all from one
+        snapshot, so the result does not depend on the order of particles)."""
+        self._ensure(p.capacity)
+        g, prm = self.grid, self.prm
+        d0 = 0.5 * g.dx
+        _offsets(self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n, cells.start, g.res3, g.dx, d0,
+                 dt, prm.stiffness, prm.max_stretch, self.dxc)
+        self.moved = _resample(self.dim, p.x, p.v, p.m, p.level, p.n, cells.start, g.res3, g.dx, d0,
+                               prm.resample_radius, self.dxc, self.vnew)
+        _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)

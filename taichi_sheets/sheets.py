@@ -1,0 +1,434 @@
+"""Thin sheets (SPEC §1.3–1.5 and §2): density (Ando Eq. 12), anisotropy and thin detection
+(Eq. 17–20), and sheet preservation by particle insertion and removal (Alg. 1, Eq. 21–24).
+
+Everything runs in parallel kernels over the shared cell sort. Deterministic throughout: counts
+are integer atomics, output slots come from prefix scans, random removals from a hash of (seed,
+substep, particle), so one seed reproduces a run bit for bit.
+"""
+import numpy as np
+import taichi as ti
+
+from .funcs import hash01, inside, ivec3, lin, row_particles, rows_begin, sym_eig, w_smooth
+from .grid import full_lattice_density
+from .neighbors import CellSort, _exclusive_scan
+from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
+
+SKIP_COARSE = 0.9  # coarse density above which a particle is interior (see _coarse_density)
+
+
+@ti.kernel
+def _coarse_density(dim: ti.template(), count: ti.types.ndarray(), res: ivec3, nc: ti.i32, inv_full: ti.f32,
+                    coarse: ti.types.ndarray(), tmp: ti.types.ndarray()):
+    """A cheap cell-level stand-in for Eq. 12: particle counts convolved with a separable
+    5-tap kernel (1 − (o/2.5)²), cells mirrored at the domain walls, normalised so a full lattice
+    reads 1. Particles whose cell reads ≥ SKIP_COARSE are interior (ρ > α_∂Ω, checked by a test
+    on splash frames), so their exact gather is skipped: the cost of the stage then follows the
+    surface, not the volume."""
+    for c in range(nc):
+        coarse[c] = ti.cast(count[c], ti.f32)
+    for ax in ti.static(range(dim)):
+        for c in range(nc):
+            tmp[c] = coarse[c]
+        for c in range(nc):
+            I = _unlin(dim, c, res)
+            s = 0.0
+            for o in ti.static(range(-2, 3)):
+                J = I
+                J[ax] += o
+                if J[ax] < 0:
+                    J[ax] = -1 - J[ax]
+                elif J[ax] >= res[ax]:
+                    J[ax] = 2 * res[ax] - 1 - J[ax]
+                s += (1.0 - (o / 2.5) ** 2) * tmp[lin(dim, J, res)]
+            coarse[c] = s
+    for c in range(nc):
+        coarse[c] *= inv_full
+
+
+@ti.func
+def _unlin(dim: ti.template(), c, res):
+    I = ti.Vector([0] * dim)
+    I[0] = c % res[0]
+    if ti.static(dim == 2):
+        I[1] = c // res[0]
+    if ti.static(dim == 3):
+        I[1] = (c // res[0]) % res[1]
+        I[2] = c // (res[0] * res[1])
+    return I
+
+
+@ti.func
+def _cell_of(dim: ti.template(), xp, dx, res):
+    I = ti.Vector([0] * dim)
+    for a in ti.static(range(dim)):
+        I[a] = ti.min(ti.max(ti.cast(ti.floor(xp[a] / dx), ti.i32), 0), res[a] - 1)
+    return lin(dim, I, res)
+
+
+@ti.func
+def _reflect(dim: ti.template(), mask: ti.template(), xj, xi, wall):
+    """Offset from xi of xj mirrored across the walls of the axes in `mask` (wall[a]: the plane's
+    coordinate, 0 or L_a)."""
+    d = xj - xi
+    for a in ti.static(range(dim)):
+        if ti.static((mask >> a) & 1):
+            d[a] = 2.0 * wall[a] - xj[a] - xi[a]
+    return d
+
+
+@ti.kernel
+def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+             fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
+             start: ti.types.ndarray(), coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
+             inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
+             nrm: ti.types.ndarray(), near: ti.types.ndarray(), near_d2: ti.types.ndarray(),
+             stats: ti.types.ndarray()):
+    stats[0] = 0
+    for i in range(n):
+        xi = x[i]
+        f = fl[i] & ~TRANSIENT
+        st = ti.Vector([1.0] * dim)
+        R = ti.Matrix.identity(ti.f32, dim)
+        nv = ti.Vector([0.0] * dim)
+        r_i = 1.0
+        best, best_d2 = -1, 1e30
+        if coarse[_cell_of(dim, xi, dx, res)] < SKIP_COARSE or (f & INSERTED) != 0:
+            L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
+            near_walls = 0            # bit a: a domain wall lies within h along axis a
+            wall = ti.Vector([0.0] * dim)
+            for a in ti.static(range(dim)):
+                if xi[a] < h:
+                    near_walls |= 1 << a
+                elif xi[a] > L[a] - h:
+                    near_walls |= 1 << a
+                    wall[a] = L[a]
+            # Eq. 12 first (a cheap sum); the covariance only where ρ ≤ α_∂Ω. Mirror images across
+            # each nearby domain wall (3^d combinations: none / low / high per axis) make a wall
+            # read as liquid continuing: a pool on the floor is neither "surface" nor "thin" there.
+            srho = 0.0
+            nr, lo = rows_begin(dim, xi, h, dx, res)
+            for row in range(nr):
+                p0, p1 = row_particles(dim, row, lo, xi, h, dx, res, start)
+                for j in range(p0, p1):
+                    d = x[j] - xi
+                    r2 = d.norm_sqr()
+                    if r2 < h * h:
+                        srho += m[j] * (1.0 - r2 / (h * h))                 # Eq. 12
+                        if j != i and m[j] > 0.0 and r2 < best_d2:
+                            best, best_d2 = j, r2
+                        if near_walls:  # images lie inside the direct ball: one pass serves both
+                            for mask in ti.static(range(1, 2 ** dim)):
+                                if (near_walls & mask) == mask:
+                                    q2 = _reflect(dim, mask, x[j], xi, wall).norm_sqr()
+                                    if q2 < h * h:
+                                        srho += m[j] * (1.0 - q2 / (h * h))
+            r_i = srho * inv_full
+            sw = 0.0
+            swd = ti.Vector([0.0] * dim)
+            swdd = ti.Matrix.zero(ti.f32, dim, dim)
+            if r_i <= alpha_s and lvl[i] == 1:
+                for row in range(nr):
+                    p0, p1 = row_particles(dim, row, lo, xi, h, dx, res, start)
+                    for j in range(p0, p1):
+                        if m[j] > 0.0:
+                            for mask in ti.static(range(2 ** dim)):
+                                if (near_walls & mask) == mask:
+                                    d = _reflect(dim, mask, x[j], xi, wall)
+                                    r2 = d.norm_sqr()
+                                    if r2 < h * h:
+                                        w = 1.0 - r2 / (h * h)         # W_smooth, Eq. 17–18
+                                        sw += w
+                                        swd += w * d
+                                        swdd += w * d.outer_product(d)
+            if sw > 0.0:
+                mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
+                C = swdd / sw - mean.outer_product(mean)          # Eq. 18, about x̄_i
+                ev, V = sym_eig(dim, C)                           # Eq. 19
+                s1 = ti.max(ev[0], 1e-20)
+                for a in ti.static(range(dim)):
+                    st[a] = ti.max(ev[a], 0.0) / s1
+                R = V
+                nv = (-mean).normalized(1e-20)                    # outward: away from x̄_i
+                f |= SURFACE
+                if st[dim - 1] <= beta_thin:                      # Eq. 20
+                    f |= THIN
+                    ti.atomic_add(stats[0], 1)
+        fl[i] = f
+        rho[i] = r_i
+        stretch[i] = st
+        axes[i] = R
+        nrm[i] = nv
+        near[i] = best
+        near_d2[i] = best_d2
+
+
+@ti.kernel
+def _remove(x: ti.types.ndarray(), m: ti.types.ndarray(), fl: ti.types.ndarray(), n: ti.i32,
+            rho: ti.types.ndarray(), near: ti.types.ndarray(), near_d2: ti.types.ndarray(),
+            mark: ti.types.ndarray(), rho_max: ti.f32, dist2: ti.f32, prob: ti.f32, seed: ti.i32,
+            step: ti.i32) -> ti.i32:
+    """Eq. 24: an inserted particle that is no longer needed (ρ > 0.3 and not thin) or crowds a
+    neighbour (closer than β_dist·d0) goes with probability 0.5 per step; its mass goes to its
+    nearest neighbour (a serial pass in index order, so the sums are reproducible and a particle
+    never hands mass to one removed before it)."""
+    for i in range(n):
+        mark[i] = 0
+        if (fl[i] & INSERTED) != 0 and near[i] >= 0:
+            unneeded = rho[i] > rho_max and (fl[i] & THIN) == 0
+            if (unneeded or near_d2[i] < dist2) and hash01(seed, step, i) < prob:
+                mark[i] = 1
+    removed = 0
+    ti.loop_config(serialize=True)
+    for i in range(n):
+        if mark[i] != 0:
+            j = near[i]
+            if (fl[j] & DEAD) == 0:
+                m[j] += m[i]
+                m[i] = 0.0
+                fl[i] = DEAD
+                removed += 1
+    return removed
+
+
+@ti.func
+def _eligible(fl: ti.template(), m: ti.template(), lvl: ti.template(), j, min_mass):
+    return (fl[j] & DEAD) == 0 and lvl[j] == 1 and m[j] >= min_mass
+
+
+@ti.kernel
+def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+                m: ti.types.ndarray(), lvl: ti.types.ndarray(), fl: ti.types.ndarray(), n: ti.i32,
+                rho: ti.types.ndarray(), start: ti.types.ndarray(), solid: ti.types.ndarray(), res: ivec3,
+                dx: ti.f32, dmin: ti.f32, dmax: ti.f32, min_mass: ti.f32, ccount: ti.types.ndarray(),
+                coff: ti.types.ndarray(), cx: ti.types.ndarray(), cv: ti.types.ndarray(),
+                cprio: ti.types.ndarray(), cpi: ti.types.ndarray(), cpj: ti.types.ndarray()):
+    """Alg. 1 candidates: pairs (i thin, j any unit neighbour) at β_min·d0 < r < β_max·d0 that
+    separate, (x_j − x_i)·(u_j − u_i) > 0, with an empty midpoint (Eq. 23). A pair of two thin
+    particles is counted once (from the lower index). First pass counts per particle, second
+    writes at prefix-scanned offsets: a deterministic order with no atomics."""
+    for i in range(n):
+        k = 0
+        go = (fl[i] & THIN) != 0 and _eligible(fl, m, lvl, i, min_mass)
+        if ti.static(write):
+            go = ccount[i] > 0  # the counting pass found some
+        if go:
+            xi, vi = x[i], v[i]
+            nr, lo = rows_begin(dim, xi, dmax, dx, res)
+            for row in range(nr):
+                p0, p1 = row_particles(dim, row, lo, xi, dmax, dx, res, start)
+                for j in range(p0, p1):
+                    d = x[j] - xi
+                    r2 = d.norm_sqr()
+                    ok = r2 > dmin * dmin and r2 < dmax * dmax and j != i
+                    if ok:
+                        ok = _eligible(fl, m, lvl, j, min_mass) and d.dot(v[j] - vi) > 0.0
+                    if ok and (fl[j] & THIN) != 0 and j < i:
+                        ok = False  # counted from j's side
+                    if ok:
+                        mid = xi + 0.5 * d
+                        if solid[_cell_of(dim, mid, dx, res)] != 0:
+                            ok = False
+                        else:  # Eq. 23: no particle within β_min·d0 of the midpoint
+                            nr2, lo2 = rows_begin(dim, mid, dmin, dx, res)
+                            for row2 in range(nr2):
+                                q0, q1 = row_particles(dim, row2, lo2, mid, dmin, dx, res, start)
+                                for q in range(q0, q1):
+                                    if m[q] > 0.0 and (x[q] - mid).norm_sqr() < dmin * dmin:
+                                        ok = False
+                                        break
+                                if not ok:
+                                    break
+                    if ok:
+                        if ti.static(write):
+                            s = coff[i] + k
+                            cx[s] = xi + 0.5 * d
+                            cv[s] = 0.5 * (vi + v[j])
+                            cprio[s] = 0.5 * (rho[i] + rho[j])  # lowest density first (Eq. 21)
+                            cpi[s] = i
+                            cpj[s] = j
+                        k += 1
+        if ti.static(not write):
+            ccount[i] = k
+
+
+@ti.kernel
+def _thin_round(dim: ti.template(), cx: ti.types.ndarray(), cprio: ti.types.ndarray(), nc: ti.i32,
+                start: ti.types.ndarray(), res: ivec3, dx: ti.f32, r: ti.f32, state: ti.types.ndarray(),
+                state2: ti.types.ndarray()) -> ti.i32:
+    """One round of the Poisson-disk thinning (Eq. 21–22) as a parallel maximal independent set:
+    an undecided candidate is accepted when it has the lowest (density, index) of the undecided
+    candidates within r and no accepted one is within r; candidates within r of an accepted one
+    are rejected. Like the serial greedy walk it keeps accepted points ≥ r apart, leaves no
+    rejected point without an accepted one within r, and prefers the lowest densities."""
+    for c in range(nc):
+        s = state[c]
+        if s == 0:
+            xc = cx[c]
+            lowest = True
+            near_acc = False
+            nr, lo = rows_begin(dim, xc, r, dx, res)
+            for row in range(nr):
+                p0, p1 = row_particles(dim, row, lo, xc, r, dx, res, start)
+                for e in range(p0, p1):
+                    if e != c and (cx[e] - xc).norm_sqr() < r * r:
+                        if state[e] == 1:
+                            near_acc = True
+                        elif state[e] == 0:
+                            if cprio[e] < cprio[c] or (cprio[e] == cprio[c] and e < c):
+                                lowest = False
+            if near_acc:
+                s = 2
+            elif lowest:
+                s = 1
+        state2[c] = s
+    undecided = 0
+    for c in range(nc):
+        state[c] = state2[c]
+        if state2[c] == 0:
+            undecided += 1
+    return undecided
+
+
+@ti.kernel
+def _accept_count(cpi: ti.types.ndarray(), cpj: ti.types.ndarray(), nc: ti.i32, state: ti.types.ndarray(),
+                  acc: ti.types.ndarray(), kpar: ti.types.ndarray(), n: ti.i32):
+    for i in range(n):
+        kpar[i] = 0
+    for c in range(nc):
+        a = 1 if state[c] == 1 else 0
+        acc[c] = a
+        if a:
+            ti.atomic_add(kpar[cpi[c]], 1)
+            ti.atomic_add(kpar[cpj[c]], 1)
+
+
+@ti.kernel
+def _insert(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+            fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
+            cx: ti.types.ndarray(), cv: ti.types.ndarray(), cpi: ti.types.ndarray(), cpj: ti.types.ndarray(),
+            nc: ti.i32, acc: ti.types.ndarray(), aoff: ti.types.ndarray(), kpar: ti.types.ndarray()):
+    """Alg. 1 mass bookkeeping: a parent in k accepted insertions gives each child m/(k+2) and keeps
+    the rest (k = 1: the paper's 1/3 and 2/3), so the total is conserved to round-off."""
+    for c in range(nc):
+        if acc[c]:
+            i, j = cpi[c], cpj[c]
+            t = n + aoff[c]
+            x[t] = cx[c]
+            v[t] = cv[c]
+            m[t] = m[i] / (kpar[i] + 2) + m[j] / (kpar[j] + 2)
+            lvl[t] = 1
+            fl[t] = INSERTED | THIN
+            stretch[t] = stretch[i]
+            axes[t] = axes[i]
+    for i in range(n):
+        if kpar[i] > 0:
+            k = kpar[i]
+            m[i] = m[i] - k * (m[i] / (k + 2))
+
+
+class Sheets:
+    """Per-particle density, anisotropy, thin flags; insertion and removal. Work arrays are sized to
+    the particle capacity once and grown rarely."""
+
+    def __init__(self, dim: int, grid, params, seed: int = 0):
+        self.dim, self.grid, self.prm, self.seed = dim, grid, params, int(seed)
+        self.dx, self.d0 = grid.dx, 0.5 * grid.dx
+        self.h = params.radius * grid.dx
+        self.full = full_lattice_density(dim, grid.dx, np.full(dim, 0.25 * grid.dx), self.h)
+        self.beta_thin = params.beta_thin if dim == 3 else params.beta_thin_2d
+        k1 = 1.0 - np.array([-2, -1, 0, 1, 2]) ** 2 / 6.25
+        self.coarse_full = float(2 ** dim * k1.sum() ** dim)     # a full lattice's coarse sum
+        self.coarse = ti.ndarray(ti.f32, grid.nc)   # coarse cell density (1 = full), see _coarse_density
+        self.tmp = ti.ndarray(ti.f32, grid.nc)
+        self.stats = ti.ndarray(ti.i32, 4)
+        self.cap = 0
+        self.cand = Particles(dim, 1024)      # candidates: x, v, m = priority, level = i, flags = j
+        self.csort = CellSort(dim, grid.res, grid.dx)
+        self.steps = 0
+        self.n_accepted = 0
+        self.counters = dict(n_inserted=0, n_removed=0, n_candidates=0)
+
+    def _ensure(self, cap):
+        if cap > self.cap:
+            self.cap = cap
+            d = self.dim
+            self.rho = ti.ndarray(ti.f32, cap)             # Eq. 12 density (1 = full lattice)
+            self.nrm = ti.Vector.ndarray(d, ti.f32, cap)   # outward unit normal at the surface, else 0
+            self.near = ti.ndarray(ti.i32, cap)            # nearest real neighbour (−1: none gathered)
+            self.near_d2 = ti.ndarray(ti.f32, cap)         # its squared distance (m²)
+            self.mark = ti.ndarray(ti.i32, cap)
+            self.ccount = ti.ndarray(ti.i32, cap + 1)
+            self.coff = ti.ndarray(ti.i32, cap + 2)
+            self.kpar = ti.ndarray(ti.i32, cap)
+            self.bsum = ti.ndarray(ti.i32, cap // 1024 + 2)
+
+    def analyse(self, p, cells) -> None:
+        """Eq. 12 density and Eq. 17–20 anisotropy and thin flags for every particle."""
+        self._ensure(p.capacity)
+        g = self.grid
+        _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, self.coarse, self.tmp)
+        _analyse(self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start, self.coarse, g.res3,
+                 self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm,
+                 self.near, self.near_d2, self.stats)
+
+    def n_thin(self) -> int:
+        return int(self.stats.to_numpy()[0])
+
+    def remove(self, p) -> int:
+        """Eq. 24; returns how many particles were flagged DEAD (the next sort drops them)."""
+        prm = self.prm
+        k = _remove(p.x, p.m, p.flags, p.n, self.rho, self.near, self.near_d2, self.mark, prm.remove_density,
+                    (prm.beta_dist * self.d0) ** 2, prm.remove_probability, self.seed, self.steps)
+        self.counters["n_removed"] += k
+        return k
+
+    def select(self, p, cells) -> int:
+        """Alg. 1 candidates and their Poisson-disk thinning; `append` then adds the accepted ones
+        (split so the position correction can run in between on the same sorted snapshot)."""
+        prm, g, d = self.prm, self.grid, self.dim
+        dmin, dmax = prm.beta_min * self.d0, prm.beta_max * self.d0
+        c = self.cand
+        common = (p.x, p.v, p.m, p.level, p.flags, p.n, self.rho, cells.start, g.solid_cell, g.res3, self.dx,
+                  dmin, dmax, prm.min_mass, self.ccount, self.coff)
+        _candidates(d, False, *common, c.x, c.v, c.m, c.level, c.flags)
+        _exclusive_scan(self.ccount, self.coff, self.bsum, p.n)
+        nc = int(self.coff[p.n])
+        self.counters["n_candidates"] += nc
+        self.cand.n = 0
+        if nc == 0:
+            return 0
+        c.reserve(nc)
+        _candidates(d, True, *common, c.x, c.v, c.m, c.level, c.flags)
+        c.n = nc
+        self.csort.sort(c, drop=False)
+        self._ensure_cand(c.capacity)
+        r = prm.poisson_radius * self.d0
+        for _ in range(64):  # rounds, not candidates: each round accepts every local minimum
+            if _thin_round(d, c.x, c.m, nc, self.csort.start, g.res3, self.dx, r, self.cstate, self.cstate2) == 0:
+                break
+        _accept_count(c.level, c.flags, nc, self.cstate, self.cacc, self.kpar, p.n)
+        _exclusive_scan(self.cacc, self.caoff, self.cbsum, nc)
+        self.n_accepted = k = int(self.caoff[nc])
+        return k
+
+    def append(self, p) -> int:
+        """Add the particles `select` accepted after p.n, taking mass from their parents."""
+        k, self.n_accepted = self.n_accepted, 0
+        if k:
+            c, n0 = self.cand, p.n
+            p.reserve(n0 + k)
+            _insert(p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, n0, c.x, c.v, c.level, c.flags, c.n,
+                    self.cacc, self.caoff, self.kpar)
+            p.n = n0 + k
+        self.counters["n_inserted"] += k
+        return k
+
+    def _ensure_cand(self, cap):
+        if getattr(self, "ccap", 0) < cap:
+            self.ccap = cap
+            self.cstate = ti.ndarray(ti.i32, cap)   # 0 undecided, 1 accepted, 2 rejected
+            self.cstate2 = ti.ndarray(ti.i32, cap)
+            self.cacc = ti.ndarray(ti.i32, cap + 1)
+            self.caoff = ti.ndarray(ti.i32, cap + 2)
+            self.cbsum = ti.ndarray(ti.i32, cap // 1024 + 2)
+        self.cstate.fill(0)

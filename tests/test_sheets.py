@@ -1,0 +1,226 @@
+"""Thin sheets: anisotropy (Eq. 17–20), insertion and removal (Alg. 1, Eq. 21–24), mass
+bookkeeping, the position correction, and the sheet scenes' behaviour."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from taichi_sheets.config import CorrectionParams, SheetParams, SolverParams
+from taichi_sheets.grid import Grid
+from taichi_sheets.neighbors import CellSort
+from taichi_sheets.particles import INSERTED, SURFACE, THIN, Particles
+from taichi_sheets.scene import LiquidBody, Scene
+from taichi_sheets.scenes import load_scene
+from taichi_sheets.shapes import Box
+from taichi_sheets.sheets import Sheets
+from taichi_sheets.solver import Simulation
+from taichi_sheets.validation import sheet_coverage
+
+DX = 0.01
+D0 = 0.5 * DX
+
+
+def analysed(x, v=None, res=24, dim=3, params=SheetParams()):
+    grid = Grid(dim, (res,) * dim, DX)
+    p = Particles(dim, 2 * len(x) + 64)
+    p.add(x, np.zeros_like(x) if v is None else v)
+    cells = CellSort(dim, grid.res, DX)
+    cells.sort(p)
+    sh = Sheets(dim, grid, params)
+    sh.analyse(p, cells)
+    return p, cells, sh
+
+
+def lattice(n, spacing, centre, dim=3):
+    ax = (np.arange(n) - (n - 1) / 2) * spacing
+    pts = np.stack(np.meshgrid(*([ax] * dim), indexing="ij"), -1).reshape(-1, dim)
+    return pts + np.asarray(centre)
+
+
+def plane(n, spacing, centre, normal_axis=1):
+    ax = (np.arange(n) - (n - 1) / 2) * spacing
+    a, b = np.meshgrid(ax, ax, indexing="ij")
+    pts = np.zeros((a.size, 3))
+    others = [k for k in range(3) if k != normal_axis]
+    pts[:, others[0]], pts[:, others[1]] = a.ravel(), b.ravel()
+    return pts + np.asarray(centre)
+
+
+def test_plane_is_flat_and_thin():
+    c = np.full(3, 12 * DX)
+    x = plane(25, D0, c)
+    p, _, sh = analysed(x)
+    d = p.numpy()
+    centre = np.linalg.norm(d["x"] - c, axis=1) < 4 * D0
+    assert np.all(d["flags"][centre] & THIN)
+    assert np.all(d["stretch"][centre, 2] < 1e-4)                         # σ3 ≈ 0
+    assert np.allclose(d["stretch"][centre, 1], 1.0, atol=0.05)          # σ2 ≈ σ1 in the plane
+    normal = d["axes"][centre][:, :, 2]                                  # smallest axis = the normal
+    assert np.allclose(np.abs(normal[:, 1]), 1.0, atol=1e-3)
+
+
+def test_sparse_isotropic_lattice_has_equal_sigma_and_block_interior_is_not_thin():
+    c = np.full(3, 12 * DX)
+    x = lattice(11, 2 * D0, c)          # 1/8 of the full density: every particle is at the "surface"
+    p, _, _ = analysed(x)
+    d = p.numpy()
+    centre = np.linalg.norm(d["x"] - c, axis=1) < 2 * D0
+    assert np.all(d["flags"][centre] & SURFACE) and not np.any(d["flags"][centre] & THIN)
+    assert np.allclose(d["stretch"][centre], 1.0, atol=1e-3)              # σ1 = σ2 = σ3
+    x = lattice(16, D0, c)              # a full block: thin nowhere, surface only at its faces
+    p, _, sh = analysed(x)
+    d = p.numpy()
+    inner = np.max(np.abs(d["x"] - c), axis=1) < 4 * D0 - 1e-9
+    assert not np.any(d["flags"] & THIN)
+    assert not np.any(d["flags"][inner] & SURFACE)
+    assert np.all(sh.rho.to_numpy()[: p.n][inner] > 0.95)
+
+
+def test_pool_on_the_floor_is_neither_surface_nor_thin_at_the_walls():
+    """Walls are mirrored: a film three particles deep on the floor is a film, not a sheet."""
+    n = 24 * 2
+    ax = (np.arange(n) + 0.5) * D0
+    a, b, y = np.meshgrid(ax, ax, (np.arange(6) + 0.5) * D0, indexing="ij")
+    x = np.stack([a.ravel(), y.ravel(), b.ravel()], -1)
+    p, _, sh = analysed(x)
+    d = p.numpy()
+    assert not np.any(d["flags"] & THIN)
+    bottom = d["x"][:, 1] < D0
+    assert not np.any(d["flags"][bottom] & SURFACE)
+
+
+def _gap_sheet(sign):
+    """A one-layer sheet in the xz plane split along x = c by a gap of 3 d0, its halves moving
+    apart (sign = +1) or together (−1) at 0.5 m/s."""
+    c = 12 * DX
+    x = plane(31, D0, (c, c, c))
+    x = x[np.abs(x[:, 0] - c) > 1.0 * D0]
+    v = np.zeros_like(x)
+    v[:, 0] = sign * 0.5 * np.sign(x[:, 0] - c)
+    return x, v, c
+
+
+def test_insertion_fills_a_separating_gap_and_never_an_approaching_one():
+    x, v, c = _gap_sheet(+1)
+    p, cells, sh = analysed(x, v)
+    m0 = p.total_mass()
+    k = sh.select(p, cells)
+    sh.append(p)
+    d = p.numpy()
+    new = d["x"][d["flags"] & INSERTED > 0]
+    assert k > 0 and len(new) == k
+    assert np.all(np.abs(new[:, 0] - c) < 1.6 * D0)       # in the gap (midpoints of the pairs across it)
+    gap_rows = np.unique(np.round(new[:, 2] / D0))
+    assert len(gap_rows) >= 20                            # along the whole gap
+    from scipy.spatial import cKDTree
+    dist, _ = cKDTree(new).query(new, k=2)
+    assert dist[:, 1].min() >= 0.8 * D0 - 1e-7             # Poisson-disk (Eq. 21–22)
+    assert abs(p.total_mass() - m0) < 1e-5 * m0           # 1/3 splits conserve mass
+    x, v, c = _gap_sheet(-1)
+    p, cells, sh = analysed(x, v)
+    assert sh.select(p, cells) == 0                       # approaching: nothing inserted
+
+
+def _splash(dim=2, res=32, **sheet_kw):
+    sc = load_scene("crown", dim=dim)
+    prm = SolverParams(sheets=SheetParams(**sheet_kw))
+    return Simulation(sc, prm, res=res)
+
+
+def test_mass_is_exact_across_insertion_and_removal_and_runs_reproduce():
+    sims = [_splash(res=48), _splash(res=48)]
+    m0 = sims[0].p.total_mass()
+    tot_ins = tot_rem = 0
+    for f in range(10):
+        st = [s.step(1 / 1000.0) for s in sims]
+        tot_ins += st[0]["n_inserted"]
+        tot_rem += st[0]["n_removed"]
+    assert tot_ins > 10 and tot_rem > 2, (tot_ins, tot_rem)
+    assert abs(sims[0].p.total_mass() - m0) < 1e-6 * m0
+    a, b = sims[0].p.numpy(), sims[1].p.numpy()
+    assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["m"], b["m"])
+
+
+def test_skipped_particles_are_interior():
+    """The coarse cell density only skips particles whose exact Eq. 12 density exceeds α_∂Ω."""
+    import taichi_sheets.sheets as S
+    sim = Simulation(load_scene("drop", dim=3), res=24)
+    for f in range(4):   # the drop has hit the pool
+        sim.step(1 / 48.0)
+    sim.cells_sort.sort(sim.p)
+    old = S.SKIP_COARSE
+    try:
+        S.SKIP_COARSE = 1e9   # gather everyone: the exact density everywhere
+        sim.sheets.analyse(sim.p, sim.cells_sort)
+    finally:
+        S.SKIP_COARSE = old
+    rho = sim.sheets.rho.to_numpy()[: sim.p.n]
+    d = sim.p.numpy()
+    co = sim.sheets.coarse.to_numpy()
+    I = np.clip(np.floor(d["x"] / sim.dx).astype(int), 0, np.array(sim.cells) - 1)
+    r = sim.cells
+    c = co[I[:, 0] + r[0] * I[:, 1] + r[0] * r[1] * I[:, 2]]
+    skipped = c >= S.SKIP_COARSE
+    assert skipped.mean() > 0.2
+    assert rho[skipped].min() > sim.params.sheets.alpha_surface
+
+
+def _free_sheet(insert: bool, correction: bool = True, steps: int = 60):
+    """A free one-layer disc of liquid, no gravity, stretching radially (u = 6 s⁻¹·r, so its area
+    grows as (1 + 6t)²) with nothing feeding it: insertion keeps it whole for a while, but it
+    must rupture, well before its rim reaches the walls (t ≈ 0.72 s). α_L = 0.6 keeps the
+    one-layer sheet (half a full cell's mass) out of the pressure solve, so it moves ballistically
+    and the test sees insertion and removal alone."""
+    L = 0.32
+    sc = Scene("free-sheet", 3, (L, L, L), liquids=[])
+    prm = SolverParams(gravity=0.0, alpha_liquid=0.6, sheets=SheetParams(enabled=insert),
+                       correction=CorrectionParams(enabled=correction))
+    sim = Simulation(sc, prm, res=32, seed=1)
+    c = np.full(3, 0.5 * L)
+    x = plane(40, D0, c)
+    r = np.linalg.norm(x - c, axis=1)
+    x = x[r < 6 * D0]
+    v = 6.0 * (x - c)
+    v[:, 1] = 0.0
+    sim.p.add(x, v)
+    out = []
+    for f in range(steps):
+        sim.step(1 / 100.0)
+        d = sim.p.numpy()
+        rr = np.linalg.norm((d["x"] - c)[:, [0, 2]], axis=1)
+        R = np.quantile(rr, 0.9) if len(rr) else 0.0
+        out.append((sim.t, sheet_coverage(d["x"], D0, c, 0.0, 0.9 * R), sim.p.n))
+    return out
+
+
+@pytest.mark.slow
+def test_unsupported_sheet_tears_without_insertion_is_held_with_it_and_still_ruptures():
+    off = _free_sheet(False, steps=26)
+    on = _free_sheet(True, steps=60)
+    assert off[25][1] < 0.6 and on[25][1] > 0.95          # at t = 0.26 s (area ×6.4): held only with insertion
+    n = [k for t, cov, k in on]
+    assert max(n[50:]) <= 1.02 * n[50] and max(n) < 5 * n[0]   # min_mass caps the splitting ...
+    assert on[-1][1] < 0.8 and on[-1][1] < on[40][1] - 0.1     # ... so the stretching sheet tears
+
+
+def test_sheet_scene_particle_count_stays_bounded():
+    sc = load_scene("sheet", dim=3)
+    sim = Simulation(sc, res=20)
+    steps, counts = 0, []
+    while steps < 500:
+        st = sim.step(1 / sc.fps)
+        steps += st["substeps"]
+        counts.append((st["n_particles"], st["n_emitted"], st["n_inserted"], st["n_removed"]))
+    n, emitted = counts[-1][0], counts[-1][1]
+    assert sum(c[2] for c in counts) > 0
+    assert n <= 1.5 * max(emitted, 1)                       # insertions bounded by removals/rupture
+
+
+def test_bad_sheet_parameters_name_themselves():
+    from taichi_sheets.config import apply_overrides
+    from taichi_sheets.errors import ConfigError
+    with pytest.raises(ConfigError, match=r"sheets.beta_max = 9.0 is out of range: valid range \[1.0, 4.0\] d0"):
+        apply_overrides(SolverParams(), {"sheets.beta_max": "9"})
+    prm = apply_overrides(SolverParams(), {"sheets.enabled": "false", "correction.enabled": "off"})
+    assert prm.sheets.enabled is False and prm.correction.enabled is False
+    assert dataclasses.asdict(prm)["sheets"]["beta_min"] == 0.8
