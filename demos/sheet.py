@@ -26,5 +26,5 @@ def build(dim: int = 3, jet_diameter: float = 0.004, speed: float = 2.0, plate: 
                  emitters=[Nozzle(nz_c, nz_v, 0.5 * Dj, 0.0, jet_time)],
                  res=64, frames=40, fps=500.0, description=SUMMARY,
                  params=dict(jet_diameter=jet_diameter, speed=speed, plate=plate, width=width, height=height,
-                             jet_time=jet_time),
+                             jet_time=jet_time, plate_top=y_plate),
                  camera=dict(target=(0.5 * W, y_plate, 0.5 * W)[:dim]))

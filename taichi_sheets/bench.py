@@ -65,16 +65,17 @@ def dam_break(out: Path, quick: bool, arch: str) -> dict:
     return res
 
 
-def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 5) -> dict:
-    """Per-stage wall time of one 3D substep: the `drop` scene at res³ cells."""
+def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 5, scene_name: str = "drop") -> dict:
+    """Per-stage wall time of one 3D substep of a scene at `res` cells across (the drop after it
+    has hit the pool; the crown 4 ms after impact, when its wall is up)."""
     import taichi as ti
 
     from .density import Density
     from .scenes import load_scene
     from .solver import Simulation
-    scene = load_scene("drop", 3)
+    scene = load_scene(scene_name, 3)
     sim = Simulation(scene, res=res_cells)
-    sim.step(0.01)  # compile and settle
+    sim.step(0.01 if scene_name == "drop" else 4.0 / scene.fps)  # compile and settle
     sim.profile = True
     for k in sim.timers:
         sim.timers[k] = 0.0
@@ -91,19 +92,139 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 5) -> dict:
     t1 = time.perf_counter()
     dens.compute(sim.p, sim.cells_sort, sim.grid)
     ti.sync()
-    stages_extra = {"density_eq12 (not in the substep yet; sheets will use it)": time.perf_counter() - t1}
-    res = {"benchmark": "substep_breakdown_3d", "machine": _machine(arch), "scene": "drop", "cells": list(sim.cells),
+    stages_extra = {"density_eq12 gathered for every particle (reference; the sheet stage skips the interior)":
+                    time.perf_counter() - t1}
+    res = {"benchmark": "substep_breakdown_3d", "machine": _machine(arch), "scene": scene_name, "cells": list(sim.cells),
            "particles": sim.p.n, "substep_s": total, "stages_s": stages, "extra_s": stages_extra,
            "cg_iters": sim.pressure.last["iters"]}
-    print(f"\n3D substep breakdown: drop scene, {sim.cells} cells, {sim.p.n} particles, backend {arch}")
+    print(f"\n3D substep breakdown: {scene_name} scene, {sim.cells} cells, {sim.p.n} particles, backend {arch}")
     for k, v in sorted(stages.items(), key=lambda kv: -kv[1]):
         print(f"  {k:12s} {1000 * v:9.1f} ms  {100 * v / total:5.1f} %")
+    sh = sum(stages.get(k, 0.0) for k in SHEET_STAGES)
+    res["sheet_stages_share"] = sh / total
+    print(f"  thin-sheet stages ({', '.join(SHEET_STAGES)}): {1000 * sh:.1f} ms = {100 * sh / total:.1f} % of the substep")
     print(f"  {'total':12s} {1000 * total:9.1f} ms   (CG iterations in the last solve: {res['cg_iters']})")
     for k, v in stages_extra.items():
         print(f"  {k}: {1000 * v:.1f} ms")
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"breakdown_3d_{arch}.json").write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / f'breakdown_3d_{arch}.json'}")
+    name = f"breakdown_3d_{scene_name}_{res_cells}_{arch}.json"
+    (out / name).write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {out / name}")
+    return res
+
+
+CONFIGS = {  # the three comparisons of the thin-sheet method, same scene and seed
+    "plain FLIP": {"sheets.enabled": "false", "correction.enabled": "false"},
+    "insertion": {"sheets.enabled": "true", "correction.enabled": "false"},
+    "insertion+correction": {"sheets.enabled": "true", "correction.enabled": "true"},
+}
+SHEET_STAGES = ("anisotropy", "sheets", "correction", "resort")
+
+
+def _run_config(scene, params, res, frames, seed, metric=None):
+    import numpy as np
+
+    from .solver import Simulation
+    sim = Simulation(scene, params, res=res, seed=seed)
+    sim.step(1.0 / scene.fps)  # the first frame compiles; time the rest
+    sim.profile = True
+    for k in sim.timers:
+        sim.timers[k] = 0.0
+    sub0, m0 = sim.counters["substeps"], None
+    rows = []
+    for f in range(1, frames):
+        st = sim.step(1.0 / scene.fps)
+        d = sim.p.numpy()
+        kg = sim.particle_mass_kg
+        total = float(np.sum(d["m"].astype(np.float64))) * kg
+        expected = (float(sim.counters["emitted"]) + float(sim._initial_mass)) * kg
+        rows.append(dict(frame=st["frame"], time=st["time"], n_particles=st["n_particles"], n_thin=st["n_thin"],
+                         n_inserted=st["n_inserted"], n_removed=st["n_removed"], mass_kg=total,
+                         mass_drift=(total - expected) / expected if expected else 0.0,
+                         coverage=metric(sim, d) if metric else None))
+    n_sub = sim.counters["substeps"] - sub0
+    stages = {k: v / n_sub for k, v in sim.timers.items()}
+    return rows, stages, n_sub
+
+
+def _sheet_metric(scene):
+    """Coverage of the plate plane from 1.2 plate radii out to 0.4 of the domain width by the
+    particles between a tenth of the height (above the puddle on the floor) and half a jet
+    diameter over the plate (below the falling jet): the sheet seen from above."""
+    from .validation import sheet_coverage
+    W = scene.size[0]
+    Dj = scene.params["jet_diameter"]
+    r_plate = 0.5 * scene.params["plate"] * Dj
+    c = [0.5 * W, scene.params["plate_top"], 0.5 * W][: scene.dim]
+
+    def metric(sim, d):
+        band = (0.1 * scene.size[1], scene.params["plate_top"] + 0.5 * Dj)
+        return sheet_coverage(d["x"], sim.d0, c, 1.2 * r_plate, 0.4 * W, band=band)
+    return metric
+
+
+def sheets(out: Path, res_cells: int, frames: int, arch: str, seed: int = 0, scene_name: str = "sheet") -> dict:
+    """The three configurations on one scene: sheet coverage over time, particle counts, mass drift
+    and the wall time of each stage."""
+    from .config import SolverParams, apply_overrides
+    from .scenes import load_scene
+    # the jet stops at 24 ms, so the second half shows the unsupported sheet breaking up
+    scene = load_scene(scene_name, 3, {"jet_time": "0.024"} if scene_name == "sheet" else None)
+    metric = _sheet_metric(scene) if scene_name == "sheet" else None
+    results = {}
+    for name, sets in CONFIGS.items():
+        t0 = time.perf_counter()
+        rows, stages, n_sub = _run_config(scene, apply_overrides(SolverParams(), sets), res_cells, frames, seed, metric)
+        results[name] = dict(frames=rows, stages_s=stages, substeps=n_sub, wall_s=time.perf_counter() - t0)
+        print(f"  ran {name}: {time.perf_counter() - t0:.1f} s")
+    res = {"benchmark": f"sheets_{scene_name}", "machine": _machine(arch), "scene": scene_name, "res": res_cells,
+           "seed": seed, "configs": CONFIGS, "results": results}
+    print(f"\n{scene_name} scene, res {res_cells}, seed {seed}, backend {arch}")
+    head = f"{'t (ms)':>7}" + "".join(f" | {n[:20]:>20s} cov  n" for n in CONFIGS)
+    print(head)
+    for i in range(frames - 1):
+        line = f"{1000 * results['plain FLIP']['frames'][i]['time']:7.1f}"
+        for n in CONFIGS:
+            r = results[n]["frames"][i]
+            cov = f"{r['coverage']:.3f}" if r["coverage"] is not None else "  -  "
+            line += f" | {cov:>20s} {r['n_particles']:>6d}"
+        print(line)
+    print(f"\n{'config':22s} {'ms/substep':>10} {'sheet stages':>12} {'share':>6} {'max |mass drift|':>16}")
+    for n, r in results.items():
+        tot = sum(r["stages_s"].values())
+        sh = sum(r["stages_s"].get(k, 0.0) for k in SHEET_STAGES)
+        drift = max(abs(f["mass_drift"]) for f in r["frames"])
+        print(f"{n:22s} {1000 * tot:10.1f} {1000 * sh:12.1f} {100 * sh / tot:5.1f}% {drift:16.2e}")
+        print("   " + ", ".join(f"{k} {1000 * v:.1f}" for k, v in sorted(r["stages_s"].items(), key=lambda kv: -kv[1])
+                                if v > 0))
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"sheets_{scene_name}_{res_cells}.json"
+    path.write_text(json.dumps(res, indent=2) + "\n")
+    if metric:
+        try:
+            import matplotlib
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+            fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+            for n, r in results.items():
+                t = [1000 * f["time"] for f in r["frames"]]
+                a1.plot(t, [f["coverage"] for f in r["frames"]], "o-", ms=3, label=n)
+                a2.plot(t, [f["n_particles"] for f in r["frames"]], "o-", ms=3, label=n)
+            jt = scene.params.get("jet_time")
+            for a in (a1, a2):
+                if jt and 1000 * jt < t[-1]:
+                    a.axvline(1000 * jt, color="gray", ls="--", lw=1)
+                a.set_xlabel("time (ms)")
+                a.legend()
+            a1.set_ylabel("sheet coverage of the plate plane")
+            a2.set_ylabel("particles")
+            fig.suptitle(f"{scene_name} scene, res {res_cells}, taichi-sheets {__version__} ({arch})")
+            fig.tight_layout()
+            fig.savefig(out / f"sheets_{scene_name}_{res_cells}.png", dpi=110)
+            print(f"plot: {out / f'sheets_{scene_name}_{res_cells}.png'}")
+        except ImportError:
+            print("(install the `bench` extra, matplotlib, for the plot)")
+    print(f"results: {path}")
     return res
 
 
@@ -112,5 +233,7 @@ def main(args) -> None:
     out = Path(args.out)
     if args.what == "dam-break":
         dam_break(out, args.quick, arch)
+    elif args.what == "sheets":
+        sheets(out, args.res, args.frames, arch, scene_name=args.scene or "sheet")
     else:
-        breakdown(out, args.res, arch)
+        breakdown(out, args.res, arch, scene_name=args.scene or "drop")

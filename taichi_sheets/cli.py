@@ -41,9 +41,12 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--width", type=int, default=640)
     rd.add_argument("--height", type=int, default=0)
     b = sub.add_parser("bench", help="benchmarks (JSON under benchmarks/results/ plus a table)")
-    b.add_argument("what", choices=("dam-break", "breakdown"))
+    b.add_argument("what", choices=("dam-break", "breakdown", "sheets"))
     b.add_argument("--quick", action="store_true", help="fewer, coarser resolutions")
-    b.add_argument("--res", type=int, default=64, help="breakdown: cells per side of the 3D grid")
+    b.add_argument("--res", type=int, default=64, help="breakdown, sheets: cells across the longest side")
+    b.add_argument("--scene", default=None, help="breakdown: drop (default) or crown; sheets: sheet (default) "
+                   "or crown")
+    b.add_argument("--frames", type=int, default=20, help="sheets: frames per configuration")
     b.add_argument("--arch", default="cpu")
     b.add_argument("--out", default="benchmarks/results")
     return p

@@ -10,10 +10,19 @@ component is, so the sheet is not pushed apart into two layers.
 """
 import taichi as ti
 
-from .funcs import ivec3, row_particles, rows_begin, w_sharp, w_smooth
+from .funcs import ivec3, row_span, rows_begin, w_sharp, w_smooth
 from .particles import SURFACE, THIN
 
 MAX_STEP = 0.1  # largest relaxation per substep, dt·k: a spring stiffer than 1/dt would overshoot
+
+
+@ti.func
+def _radius(dim: ti.template(), level, d0):
+    """Particle radius d0·ℓ^(1/d) (SPEC §1); unit particles skip the pow, which is costly per pair."""
+    r = d0
+    if level != 1:
+        r = d0 * ti.pow(ti.cast(level, ti.f32), 1.0 / dim)
+    return r
 
 
 @ti.kernel
@@ -23,7 +32,7 @@ def _offsets(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
              dt: ti.f32, k: ti.f32, max_stretch: ti.f32, dxc: ti.types.ndarray()):
     for i in range(n):
         xi = x[i]
-        r_i = d0 * ti.pow(ti.cast(lvl[i], ti.f32), 1.0 / dim)
+        r_i = _radius(dim, lvl[i], d0)
         R = axes[i]
         g = ti.Vector([0.0] * dim)
         for a in ti.static(range(dim)):
@@ -34,17 +43,18 @@ def _offsets(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
             M += 0.5 * g[a] * col.outer_product(col)
         disp = ti.Vector([0.0] * dim)
         if m[i] > 0.0:
-            nr, lo = rows_begin(dim, xi, r_i, dx, res)
-            for row in range(nr):
-                p0, p1 = row_particles(dim, row, lo, xi, r_i, dx, res, start)
-                for j in range(p0, p1):
-                    if j != i and m[j] > 0.0:
-                        rbar = 0.5 * (r_i + d0 * ti.pow(ti.cast(lvl[j], ti.f32), 1.0 / dim))
-                        s = M @ (xi - x[j])
-                        ds2 = s.norm_sqr()
-                        if ds2 < rbar * rbar and ds2 > 1e-8 * rbar * rbar:
-                            ds = ti.sqrt(ds2)
-                            disp += w_smooth(ds2, rbar) * rbar * s / ds   # Eq. 18 spring
+            lo, hi = rows_begin(dim, xi, r_i, dx, res)
+            for ra in range(lo[0], hi[0] + 1):
+                for rb in range(lo[1], hi[1] + 1):
+                    p0, p1 = row_span(dim, ra, rb, xi, r_i, dx, res, start)
+                    for j in range(p0, p1):
+                        if j != i and m[j] > 0.0:
+                            rbar = 0.5 * (r_i + _radius(dim, lvl[j], d0))
+                            s = M @ (xi - x[j])
+                            ds2 = s.norm_sqr()
+                            if ds2 < rbar * rbar and ds2 > 1e-8 * rbar * rbar:
+                                ds = ti.sqrt(ds2)
+                                disp += w_smooth(ds2, rbar) * rbar * s / ds   # Eq. 18 spring
         disp *= ti.min(dt * k, MAX_STEP)
         f = fl[i]
         if (f & THIN) != 0:
@@ -69,19 +79,22 @@ def _resample(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), 
     moved = 0
     for i in range(n):
         vi = v[i]
-        if dxc[i].norm_sqr() > 0.0:
+        h = factor * _radius(dim, lvl[i], d0)
+        # below 1e-3·h the particle's own sharp weight (≥ 1e5) outweighs its neighbours' by 1e3:
+        # the re-sampled velocity would be its own to 1e-3, so the gather is skipped
+        if dxc[i].norm_sqr() > 1e-6 * h * h:
             moved += 1
             y = x[i] + dxc[i]
-            h = factor * d0 * ti.pow(ti.cast(lvl[i], ti.f32), 1.0 / dim)
             sw = 0.0
             su = ti.Vector([0.0] * dim)
-            nr, lo = rows_begin(dim, y, h, dx, res)
-            for row in range(nr):
-                p0, p1 = row_particles(dim, row, lo, y, h, dx, res, start)
-                for j in range(p0, p1):
-                    w = m[j] * w_sharp((x[j] - y).norm_sqr(), h)
-                    sw += w
-                    su += w * v[j]
+            lo, hi = rows_begin(dim, y, h, dx, res)
+            for ra in range(lo[0], hi[0] + 1):
+                for rb in range(lo[1], hi[1] + 1):
+                    p0, p1 = row_span(dim, ra, rb, y, h, dx, res, start)
+                    for j in range(p0, p1):
+                        w = m[j] * w_sharp((x[j] - y).norm_sqr(), h)
+                        sw += w
+                        su += w * v[j]
             if sw > 0.0:
                 vi = su / sw
         vnew[i] = vi

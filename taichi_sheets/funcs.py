@@ -132,11 +132,12 @@ def sample_nodes(dim: ti.template(), phi: ti.template(), x, dx, res):
 
 @ti.func
 def sym_eig(dim: ti.template(), A):
-    """Eigen-decomposition of a symmetric d×d matrix by cyclic Jacobi rotations, eigenvalues sorted
-    σ1 ≥ … ≥ σd with eigenvectors as the columns of V. (`ti.sym_eig` returns wrong vectors for
-    block-diagonal 3×3 input, which an axis-aligned lattice's covariance is.)"""
+    """Eigen-decomposition of a symmetric d×d matrix by cyclic Jacobi rotations (each updating only
+    rows and columns p, q), eigenvalues sorted σ1 ≥ … ≥ σd with eigenvectors as the columns of V.
+    (`ti.sym_eig` returns wrong vectors for block-diagonal 3×3 input, which an axis-aligned
+    lattice's covariance is.)"""
     V = ti.Matrix.identity(ti.f32, dim)
-    for _ in ti.static(range(6 if dim == 3 else 1)):
+    for _ in ti.static(range(5 if dim == 3 else 1)):
         for pq in ti.static([(0, 1), (0, 2), (1, 2)] if dim == 3 else [(0, 1)]):
             p, q = ti.static(pq[0], pq[1])
             apq = A[p, q]
@@ -147,13 +148,21 @@ def sym_eig(dim: ti.template(), A):
                     t = -t
                 c = 1.0 / ti.sqrt(t * t + 1.0)
                 s = t * c
-                J = ti.Matrix.identity(ti.f32, dim)
-                J[p, p] = c
-                J[q, q] = c
-                J[p, q] = s
-                J[q, p] = -s
-                A = J.transpose() @ A @ J
-                V = V @ J
+                A[p, p] -= t * apq
+                A[q, q] += t * apq
+                A[p, q] = 0.0
+                A[q, p] = 0.0
+                for r in ti.static(range(dim)):
+                    if ti.static(r != p and r != q):
+                        arp, arq = A[r, p], A[r, q]
+                        A[r, p] = c * arp - s * arq
+                        A[p, r] = A[r, p]
+                        A[r, q] = s * arp + c * arq
+                        A[q, r] = A[r, q]
+                for r in ti.static(range(dim)):
+                    vrp, vrq = V[r, p], V[r, q]
+                    V[r, p] = c * vrp - s * vrq
+                    V[r, q] = s * vrp + c * vrq
     ev = ti.Vector([A[k, k] for k in ti.static(range(dim))])
     for _ in ti.static(range(dim - 1)):  # bubble sort, descending
         for k in ti.static(range(dim - 1)):
@@ -183,41 +192,35 @@ def hash01(a, b, c):
 def rows_begin(dim: ti.template(), y, h, dx, res):
     """Start a neighbour gather around y with radius h over the cell-sorted particles: the cells a
     ball of radius h can touch form rows along x, and the particles of a row of cells are
-    contiguous in the sort, so a gather is a few contiguous ranges. Returns the number of rows
-    (the loop bound for `row_particles`) and the lowest row index."""
-    lo = ti.Vector([0] * dim)
-    nrow = 1
+    contiguous in the sort, so a gather is a few contiguous ranges. Returns the inclusive row
+    index bounds (lo, hi) along axes 1 and 2 (2D: axis 2 is the single row 0), for loops
+    `for r1 in range(lo[0], hi[0] + 1): for r2 in range(lo[1], hi[1] + 1): row_span(...)`."""
+    lo = ti.Vector([0, 0])
+    hi = ti.Vector([0, 0])
     for b in ti.static(range(1, dim)):
-        lo[b] = ti.max(ti.cast(ti.floor((y[b] - h) / dx), ti.i32), 0)
-        hi = ti.min(ti.cast(ti.floor((y[b] + h) / dx), ti.i32), res[b] - 1)
-        nrow *= ti.max(hi - lo[b] + 1, 0)
-    return nrow, lo
+        lo[b - 1] = ti.max(ti.cast(ti.floor((y[b] - h) / dx), ti.i32), 0)
+        hi[b - 1] = ti.min(ti.cast(ti.floor((y[b] + h) / dx), ti.i32), res[b] - 1)
+    return lo, hi
 
 
 @ti.func
-def row_particles(dim: ti.template(), k, lo, y, h, dx, res, start: ti.template()):
-    """Particle range [p0, p1) of row k of a gather begun by `rows_begin`, clipped along x to the
-    ball (rows the ball misses are empty)."""
-    y_lo = lo
-    J = lo
-    rem = k
-    for b in ti.static(range(1, dim)):
-        hi = ti.min(ti.cast(ti.floor((y[b] + h) / dx), ti.i32), res[b] - 1)
-        span = hi - y_lo[b] + 1
-        J[b] = y_lo[b] + rem % span
-        rem = rem // span
-    d2 = 0.0
-    for b in ti.static(range(1, dim)):
-        t = ti.max(ti.max(J[b] * dx - y[b], y[b] - (J[b] + 1) * dx), 0.0)
-        d2 += t * t
+def row_span(dim: ti.template(), r1, r2, y, h, dx, res, start: ti.template()):
+    """Particle range [p0, p1) of the row of cells (·, r1, r2), clipped along x to the ball (a row
+    the ball misses is empty)."""
+    t1 = ti.max(ti.max(r1 * dx - y[1], y[1] - (r1 + 1) * dx), 0.0)
+    d2 = t1 * t1
+    if ti.static(dim == 3):
+        t2 = ti.max(ti.max(r2 * dx - y[2], y[2] - (r2 + 1) * dx), 0.0)
+        d2 += t2 * t2
     p0, p1 = 0, 0
     if d2 < h * h:
         rx = ti.sqrt(h * h - d2)
         a = ti.max(ti.cast(ti.floor((y[0] - rx) / dx), ti.i32), 0)
         e = ti.min(ti.cast(ti.floor((y[0] + rx) / dx), ti.i32), res[0] - 1)
         if a <= e:
-            J[0] = a
-            p0 = start[lin(dim, J, res)]
-            J[0] = e
-            p1 = start[lin(dim, J, res) + 1]
+            row = r1 * res[0]
+            if ti.static(dim == 3):
+                row += r2 * res[0] * res[1]
+            p0 = start[row + a]
+            p1 = start[row + e + 1]
     return p0, p1

@@ -8,12 +8,12 @@ substep, particle), so one seed reproduces a run bit for bit.
 import numpy as np
 import taichi as ti
 
-from .funcs import hash01, inside, ivec3, lin, row_particles, rows_begin, sym_eig, w_smooth
+from .funcs import hash01, inside, ivec3, lin, row_span, rows_begin, sym_eig, w_smooth
 from .grid import full_lattice_density
 from .neighbors import CellSort, _exclusive_scan
 from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
 
-SKIP_COARSE = 0.9  # coarse density above which a particle is interior (see _coarse_density)
+SKIP_COARSE = 0.8  # coarse density above which a particle is interior (see _coarse_density)
 
 
 @ti.kernel
@@ -58,6 +58,25 @@ def _unlin(dim: ti.template(), c, res):
 
 
 @ti.func
+def _coarse_at(dim: ti.template(), coarse: ti.template(), xp, dx, res):
+    """Multilinear interpolation of the cell-centred coarse density at xp."""
+    g = xp / dx - 0.5
+    base = ti.Vector([0] * dim)
+    f = ti.Vector([0.0] * dim)
+    for a in ti.static(range(dim)):
+        ga = ti.min(ti.max(g[a], 0.0), ti.cast(res[a] - 1, ti.f32))
+        base[a] = ti.min(ti.cast(ti.floor(ga), ti.i32), ti.max(res[a] - 2, 0))
+        f[a] = ga - base[a]
+    s = 0.0
+    for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+        w = 1.0
+        for a in ti.static(range(dim)):
+            w *= f[a] if o[a] == 1 else 1.0 - f[a]
+        s += w * coarse[lin(dim, base + o, res)]
+    return s
+
+
+@ti.func
 def _cell_of(dim: ti.template(), xp, dx, res):
     I = ti.Vector([0] * dim)
     for a in ti.static(range(dim)):
@@ -76,6 +95,20 @@ def _reflect(dim: ti.template(), mask: ti.template(), xj, xi, wall):
     return d
 
 
+@ti.func
+def _near_walls(dim: ti.template(), xi, h, L):
+    """Bit a set when a domain wall lies within h along axis a, and that wall's coordinate."""
+    near_walls = 0
+    wall = ti.Vector([0.0] * dim)
+    for a in ti.static(range(dim)):
+        if xi[a] < h:
+            near_walls |= 1 << a
+        elif xi[a] > L[a] - h:
+            near_walls |= 1 << a
+            wall[a] = L[a]
+    return near_walls, wall
+
+
 @ti.kernel
 def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
              fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
@@ -83,64 +116,52 @@ def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
              inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
              nrm: ti.types.ndarray(), near: ti.types.ndarray(), near_d2: ti.types.ndarray(),
              stats: ti.types.ndarray()):
+    """One gather per particle the coarse density cannot clear (and every inserted particle, whose
+    removal test needs its nearest neighbour): Eq. 12 density and the sums of Eq. 17–18; where
+    ρ ≤ α_∂Ω, the covariance's eigen-decomposition (Eq. 19), the outward normal and the thin flag
+    (Eq. 20). Mirror images across nearby domain walls make a wall read as liquid continuing (a
+    pool on the floor is neither "surface" nor "thin" there); they lie inside the direct ball, so
+    the one pass serves them too. Interior particles read the coarse density and identity."""
     stats[0] = 0
+    inv_h2 = 1.0 / (h * h)
+    L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
         xi = x[i]
         f = fl[i] & ~TRANSIENT
+        r_i = _coarse_at(dim, coarse, xi, dx, res)
+        best, best_d2 = -1, 1e30
         st = ti.Vector([1.0] * dim)
         R = ti.Matrix.identity(ti.f32, dim)
         nv = ti.Vector([0.0] * dim)
-        r_i = 1.0
-        best, best_d2 = -1, 1e30
-        if coarse[_cell_of(dim, xi, dx, res)] < SKIP_COARSE or (f & INSERTED) != 0:
-            L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
-            near_walls = 0            # bit a: a domain wall lies within h along axis a
-            wall = ti.Vector([0.0] * dim)
-            for a in ti.static(range(dim)):
-                if xi[a] < h:
-                    near_walls |= 1 << a
-                elif xi[a] > L[a] - h:
-                    near_walls |= 1 << a
-                    wall[a] = L[a]
-            # Eq. 12 first (a cheap sum); the covariance only where ρ ≤ α_∂Ω. Mirror images across
-            # each nearby domain wall (3^d combinations: none / low / high per axis) make a wall
-            # read as liquid continuing: a pool on the floor is neither "surface" nor "thin" there.
+        if r_i < SKIP_COARSE or (f & INSERTED) != 0:
+            near_walls, wall = _near_walls(dim, xi, h, L)
             srho = 0.0
-            nr, lo = rows_begin(dim, xi, h, dx, res)
-            for row in range(nr):
-                p0, p1 = row_particles(dim, row, lo, xi, h, dx, res, start)
-                for j in range(p0, p1):
-                    d = x[j] - xi
-                    r2 = d.norm_sqr()
-                    if r2 < h * h:
-                        srho += m[j] * (1.0 - r2 / (h * h))                 # Eq. 12
-                        if j != i and m[j] > 0.0 and r2 < best_d2:
-                            best, best_d2 = j, r2
-                        if near_walls:  # images lie inside the direct ball: one pass serves both
-                            for mask in ti.static(range(1, 2 ** dim)):
-                                if (near_walls & mask) == mask:
-                                    q2 = _reflect(dim, mask, x[j], xi, wall).norm_sqr()
-                                    if q2 < h * h:
-                                        srho += m[j] * (1.0 - q2 / (h * h))
-            r_i = srho * inv_full
             sw = 0.0
             swd = ti.Vector([0.0] * dim)
             swdd = ti.Matrix.zero(ti.f32, dim, dim)
-            if r_i <= alpha_s and lvl[i] == 1:
-                for row in range(nr):
-                    p0, p1 = row_particles(dim, row, lo, xi, h, dx, res, start)
+            lo, hi = rows_begin(dim, xi, h, dx, res)
+            for ra in range(lo[0], hi[0] + 1):
+                for rb in range(lo[1], hi[1] + 1):
+                    p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
                     for j in range(p0, p1):
-                        if m[j] > 0.0:
-                            for mask in ti.static(range(2 ** dim)):
-                                if (near_walls & mask) == mask:
-                                    d = _reflect(dim, mask, x[j], xi, wall)
-                                    r2 = d.norm_sqr()
-                                    if r2 < h * h:
-                                        w = 1.0 - r2 / (h * h)         # W_smooth, Eq. 17–18
-                                        sw += w
+                        xj = x[j]
+                        mj = m[j]
+                        for mask in ti.static(range(2 ** dim)):
+                            if (near_walls & mask) == mask:
+                                d = _reflect(dim, mask, xj, xi, wall)
+                                r2 = d.norm_sqr()
+                                if r2 < h * h:
+                                    w = 1.0 - r2 * inv_h2                   # W_smooth
+                                    srho += mj * w                          # Eq. 12
+                                    if mj > 0.0:
+                                        sw += w                             # Eq. 17–18
                                         swd += w * d
                                         swdd += w * d.outer_product(d)
-            if sw > 0.0:
+                                    if ti.static(mask == 0):
+                                        if r2 < best_d2 and j != i and mj > 0.0:
+                                            best, best_d2 = j, r2
+            r_i = srho * inv_full
+            if r_i <= alpha_s and lvl[i] == 1 and sw > 0.0:
                 mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
                 C = swdd / sw - mean.outer_product(mean)          # Eq. 18, about x̄_i
                 ev, V = sym_eig(dim, C)                           # Eq. 19
@@ -155,11 +176,11 @@ def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
                     ti.atomic_add(stats[0], 1)
         fl[i] = f
         rho[i] = r_i
+        near[i] = best
+        near_d2[i] = best_d2
         stretch[i] = st
         axes[i] = R
         nrm[i] = nv
-        near[i] = best
-        near_d2[i] = best_d2
 
 
 @ti.kernel
@@ -213,40 +234,46 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
             go = ccount[i] > 0  # the counting pass found some
         if go:
             xi, vi = x[i], v[i]
-            nr, lo = rows_begin(dim, xi, dmax, dx, res)
-            for row in range(nr):
-                p0, p1 = row_particles(dim, row, lo, xi, dmax, dx, res, start)
-                for j in range(p0, p1):
-                    d = x[j] - xi
-                    r2 = d.norm_sqr()
-                    ok = r2 > dmin * dmin and r2 < dmax * dmax and j != i
-                    if ok:
-                        ok = _eligible(fl, m, lvl, j, min_mass) and d.dot(v[j] - vi) > 0.0
-                    if ok and (fl[j] & THIN) != 0 and j < i:
-                        ok = False  # counted from j's side
-                    if ok:
-                        mid = xi + 0.5 * d
-                        if solid[_cell_of(dim, mid, dx, res)] != 0:
-                            ok = False
-                        else:  # Eq. 23: no particle within β_min·d0 of the midpoint
-                            nr2, lo2 = rows_begin(dim, mid, dmin, dx, res)
-                            for row2 in range(nr2):
-                                q0, q1 = row_particles(dim, row2, lo2, mid, dmin, dx, res, start)
-                                for q in range(q0, q1):
-                                    if m[q] > 0.0 and (x[q] - mid).norm_sqr() < dmin * dmin:
-                                        ok = False
+            lo, hi = rows_begin(dim, xi, dmax, dx, res)
+            for ra in range(lo[0], hi[0] + 1):
+                for rb in range(lo[1], hi[1] + 1):
+                    p0, p1 = row_span(dim, ra, rb, xi, dmax, dx, res, start)
+                    for j in range(p0, p1):
+                        d = x[j] - xi
+                        r2 = d.norm_sqr()
+                        # below 2·β_min·d0 the midpoint lies within β_min·d0 of x_i itself, so
+                        # Eq. 23 fails: skip those pairs before the costly midpoint query
+                        ok = r2 > 4.0 * dmin * dmin and r2 < dmax * dmax and j != i
+                        if ok:
+                            ok = _eligible(fl, m, lvl, j, min_mass) and d.dot(v[j] - vi) > 0.0
+                        if ok and (fl[j] & THIN) != 0 and j < i:
+                            ok = False  # counted from j's side
+                        if ok:
+                            mid = xi + 0.5 * d
+                            if solid[_cell_of(dim, mid, dx, res)] != 0:
+                                ok = False
+                            else:  # Eq. 23: no particle within β_min·d0 of the midpoint
+                                lo2, hi2 = rows_begin(dim, mid, dmin, dx, res)
+                                for sa in range(lo2[0], hi2[0] + 1):
+                                    for sb in range(lo2[1], hi2[1] + 1):
+                                        q0, q1 = row_span(dim, sa, sb, mid, dmin, dx, res, start)
+                                        for q in range(q0, q1):
+                                            if m[q] > 0.0 and (x[q] - mid).norm_sqr() < dmin * dmin:
+                                                ok = False
+                                                break
+                                        if not ok:
+                                            break
+                                    if not ok:
                                         break
-                                if not ok:
-                                    break
-                    if ok:
-                        if ti.static(write):
-                            s = coff[i] + k
-                            cx[s] = xi + 0.5 * d
-                            cv[s] = 0.5 * (vi + v[j])
-                            cprio[s] = 0.5 * (rho[i] + rho[j])  # lowest density first (Eq. 21)
-                            cpi[s] = i
-                            cpj[s] = j
-                        k += 1
+                        if ok:
+                            if ti.static(write):
+                                s = coff[i] + k
+                                cx[s] = xi + 0.5 * d
+                                cv[s] = 0.5 * (vi + v[j])
+                                cprio[s] = 0.5 * (rho[i] + rho[j])  # lowest density first (Eq. 21)
+                                cpi[s] = i
+                                cpj[s] = j
+                            k += 1
         if ti.static(not write):
             ccount[i] = k
 
@@ -266,16 +293,17 @@ def _thin_round(dim: ti.template(), cx: ti.types.ndarray(), cprio: ti.types.ndar
             xc = cx[c]
             lowest = True
             near_acc = False
-            nr, lo = rows_begin(dim, xc, r, dx, res)
-            for row in range(nr):
-                p0, p1 = row_particles(dim, row, lo, xc, r, dx, res, start)
-                for e in range(p0, p1):
-                    if e != c and (cx[e] - xc).norm_sqr() < r * r:
-                        if state[e] == 1:
-                            near_acc = True
-                        elif state[e] == 0:
-                            if cprio[e] < cprio[c] or (cprio[e] == cprio[c] and e < c):
-                                lowest = False
+            lo, hi = rows_begin(dim, xc, r, dx, res)
+            for ra in range(lo[0], hi[0] + 1):
+                for rb in range(lo[1], hi[1] + 1):
+                    p0, p1 = row_span(dim, ra, rb, xc, r, dx, res, start)
+                    for e in range(p0, p1):
+                        if e != c and (cx[e] - xc).norm_sqr() < r * r:
+                            if state[e] == 1:
+                                near_acc = True
+                            elif state[e] == 0:
+                                if cprio[e] < cprio[c] or (cprio[e] == cprio[c] and e < c):
+                                    lowest = False
             if near_acc:
                 s = 2
             elif lowest:

@@ -81,6 +81,7 @@ class Simulation:
                               f"(Δx = {self.dx:.4g} m); enlarge the liquid or raise --res")
         self.p = Particles(self.dim, capacity=max(1024, int(1.25 * len(x))))
         self.p.add(x, v)
+        self._initial_mass = float(len(x))  # full-particle units; emission adds to it
         self.cells_sort = CellSort(self.dim, self.cells, self.dx)
         self.atomic = backend.uses_atomics()
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)

@@ -66,13 +66,16 @@ def front_errors(result: dict) -> dict:
 
 
 def sheet_coverage(x: np.ndarray, radius: float, centre, r_in: float, r_out: float, axis: int = 1,
-                   spacing: float | None = None) -> float:
+                   spacing: float | None = None, band: tuple | None = None) -> float:
     """Sheet integrity: the fraction of an annulus r_in ≤ r ≤ r_out (m) around `centre` in the plane
     normal to `axis` (a fine raster, spacing radius/2) that lies within `radius` of some particle
     projected onto that plane. 1 = an unbroken sheet, 0 = nothing there. In 2D the "annulus" is
-    the two segments r_in ≤ |x − c| ≤ r_out along the other axis."""
+    the two segments r_in ≤ |x − c| ≤ r_out along the other axis. With band = (lo, hi), only
+    particles with lo ≤ x[axis] ≤ hi count (the sheet, not a puddle below it)."""
     from scipy.spatial import cKDTree
     x = np.asarray(x, float)
+    if band is not None:
+        x = x[(x[:, axis] >= band[0]) & (x[:, axis] <= band[1])]
     keep = [a for a in range(x.shape[1]) if a != axis]
     c = np.asarray(centre, float)[keep]
     h = spacing or 0.5 * radius
