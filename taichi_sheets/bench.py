@@ -130,7 +130,7 @@ def _run_config(scene, params, res, frames, seed, metric=None):
     sim.profile = True
     for k in sim.timers:
         sim.timers[k] = 0.0
-    sub0, m0 = sim.counters["substeps"], None
+    sub0 = sim.counters["substeps"]
     rows = []
     for f in range(1, frames):
         st = sim.step(1.0 / scene.fps)

@@ -9,9 +9,8 @@ from taichi_sheets.config import CorrectionParams, SheetParams, SolverParams
 from taichi_sheets.grid import Grid
 from taichi_sheets.neighbors import CellSort
 from taichi_sheets.particles import INSERTED, SURFACE, THIN, Particles
-from taichi_sheets.scene import LiquidBody, Scene
+from taichi_sheets.scene import Scene
 from taichi_sheets.scenes import load_scene
-from taichi_sheets.shapes import Box
 from taichi_sheets.sheets import Sheets
 from taichi_sheets.solver import Simulation
 from taichi_sheets.validation import sheet_coverage
