@@ -114,8 +114,8 @@ def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
              fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
              start: ti.types.ndarray(), coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
              inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
-             nrm: ti.types.ndarray(), near: ti.types.ndarray(), near_d2: ti.types.ndarray(),
-             stats: ti.types.ndarray()):
+             nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(), near: ti.types.ndarray(),
+             near_d2: ti.types.ndarray(), stats: ti.types.ndarray()):
     """One gather per particle the coarse density cannot clear (and every inserted particle, whose
     removal test needs its nearest neighbour): Eq. 12 density and the sums of Eq. 17–18; where
     ρ ≤ α_∂Ω, the covariance's eigen-decomposition (Eq. 19), the outward normal and the thin flag
@@ -133,6 +133,7 @@ def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
         st = ti.Vector([1.0] * dim)
         R = ti.Matrix.identity(ti.f32, dim)
         nv = ti.Vector([0.0] * dim)
+        mo = ti.Vector([0.0] * dim)
         if r_i < SKIP_COARSE or (f & INSERTED) != 0:
             near_walls, wall = _near_walls(dim, xi, h, L)
             srho = 0.0
@@ -170,6 +171,7 @@ def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
                     st[a] = ti.max(ev[a], 0.0) / s1
                 R = V
                 nv = (-mean).normalized(1e-20)                    # outward: away from x̄_i
+                mo = mean
                 f |= SURFACE
                 if st[dim - 1] <= beta_thin:                      # Eq. 20
                     f |= THIN
@@ -181,6 +183,7 @@ def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
         stretch[i] = st
         axes[i] = R
         nrm[i] = nv
+        mean_off[i] = mo
 
 
 @ti.kernel
@@ -382,6 +385,7 @@ class Sheets:
             d = self.dim
             self.rho = ti.ndarray(ti.f32, cap)             # Eq. 12 density (1 = full lattice)
             self.nrm = ti.Vector.ndarray(d, ti.f32, cap)   # outward unit normal at the surface, else 0
+            self.mean = ti.Vector.ndarray(d, ti.f32, cap)  # x̄_i − x_i at the surface (m), else 0
             self.near = ti.ndarray(ti.i32, cap)            # nearest real neighbour (−1: none gathered)
             self.near_d2 = ti.ndarray(ti.f32, cap)         # its squared distance (m²)
             self.mark = ti.ndarray(ti.i32, cap)
@@ -397,7 +401,7 @@ class Sheets:
         _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, self.coarse, self.tmp)
         _analyse(self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start, self.coarse, g.res3,
                  self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm,
-                 self.near, self.near_d2, self.stats)
+                 self.mean, self.near, self.near_d2, self.stats)
 
     def n_thin(self) -> int:
         return int(self.stats.to_numpy()[0])

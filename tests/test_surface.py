@@ -1,0 +1,40 @@
+"""Surface meshes from particles (SPEC §5): closed, the right volume, no holes in thin sheets."""
+import numpy as np
+import pytest
+
+from taichi_sheets.surface import SurfaceParams, reconstruct
+
+DX = 0.01
+D0 = 0.5 * DX
+L = 0.3
+
+
+def lattice_points():
+    ax = (np.arange(int(L / D0)) + 0.5) * D0
+    return np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "box", "pool"])
+def test_mesh_of_sampled_liquid_is_closed_with_its_volume(shape):
+    g, c = lattice_points(), np.full(3, 0.5 * L)
+    sel = {"sphere": np.linalg.norm(g - c, axis=1) < 0.06,
+           "box": np.all(np.abs(g - c) < 0.05, axis=1),
+           "pool": (g[:, 1] < 0.05) & np.all(np.abs((g - c)[:, [0, 2]]) < 0.08, axis=1)}[shape]
+    x = g[sel]
+    _, _, mesh = reconstruct(x, DX, (L, L, L))
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.volume > 0                                          # faces oriented outward
+    assert abs(mesh.volume / (len(x) * D0 ** 3) - 1) < 0.03
+
+
+def test_one_particle_thick_plane_meshes_without_holes():
+    a, b = np.meshgrid(np.arange(-20, 21) * D0, np.arange(-20, 21) * D0, indexing="ij")
+    x = np.stack([a.ravel(), np.zeros(a.size), b.ravel()], -1) + 0.5 * L
+    _, _, mesh = reconstruct(x, DX, (L, L, L))
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+    assert mesh.euler_number == 2                                   # a closed slab: no hole anywhere
+    ext = mesh.bounds[1] - mesh.bounds[0]
+    assert ext[0] > 40 * D0 and ext[2] > 40 * D0 and ext[1] < 3 * D0
+    # isotropic kernels of the same size leave holes in it: the anisotropy is doing the job
+    _, _, iso = reconstruct(x, DX, (L, L, L), SurfaceParams(anisotropic=False))
+    assert iso is None or iso.euler_number != 2 or len(iso.split(only_watertight=False)) != 1
