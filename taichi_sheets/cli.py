@@ -35,11 +35,23 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--resume", action="store_true", help="continue the run in --out from its last frame")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    rd = sub.add_parser("render", help="render a particle cache to render/NNNN.png (fast preview splats)")
+    r.add_argument("--width", type=int, default=480, help="image width in pixels")
+    r.add_argument("--height", type=int, default=270, help="image height in pixels")
+    r.add_argument("--spp", type=int, default=2, help="samples per pixel")
+    r.add_argument("--preview", action="store_true", help="render particles as shaded spheres (fast)")
+    rd = sub.add_parser("render", help="ray-trace a particle cache to render/NNNN.png (and meshes, turntables, video)")
     rd.add_argument("dir")
-    rd.add_argument("--turntable", type=int, default=0, metavar="N", help="N views around the last frame")
+    rd.add_argument("--turntable", type=int, default=0, metavar="N", help="N views around one frame (the last)")
+    rd.add_argument("--frame", type=int, default=0, help="the frame for --turntable (default: the last)")
     rd.add_argument("--width", type=int, default=640)
-    rd.add_argument("--height", type=int, default=0)
+    rd.add_argument("--height", type=int, default=360)
+    rd.add_argument("--spp", type=int, default=4, help="jittered samples per pixel")
+    rd.add_argument("--preview", action="store_true", help="particles as shaded spheres instead of the surface")
+    rd.add_argument("--mesh", action="store_true", help="also write mesh/NNNN.ply (3D)")
+    rd.add_argument("--mesh-format", default="ply", help="ply or obj")
+    rd.add_argument("--video", action="store_true", help="assemble an MP4 (needs the video extra)")
+    rd.add_argument("--force", action="store_true", help="re-render images that exist")
+    rd.add_argument("--arch", default="cpu")
     b = sub.add_parser("bench", help="benchmarks (JSON under benchmarks/results/ plus a table)")
     b.add_argument("what", choices=("dam-break", "breakdown", "sheets"))
     b.add_argument("--quick", action="store_true", help="fewer, coarser resolutions")
@@ -72,36 +84,58 @@ def _list(params: bool) -> None:
 def _render(args) -> None:
     from pathlib import Path
 
-    import imageio.v3 as iio
-    import numpy as np
-
+    from . import backend
     from . import io as cache
-    from .preview import render_particles
+    from .pictures import PictureSettings, for_cache, read_positions, video
+    settings = PictureSettings(args.width, args.height, args.spp, args.preview, args.mesh_format)
     d = Path(args.dir)
-    meta = d / "scene.json"
-    files = sorted((d / "particles").glob("*.ply"))
-    if not meta.exists() or not files:
-        raise ConfigError(f"render: {str(d)!r} holds no scene.json and particles/*.ply cache")
-    m = cache.read_json(meta)
-    size = np.array(m["grid"]["cells"]) * m["grid"]["dx_m"]
-    color = (0.75, 0.88, 1.0)
-    (d / "render").mkdir(exist_ok=True)
-    h = args.height or None
+    pics, files = for_cache(d, settings)
+    backend.init(args.arch)
+    fps = float(cache.read_json(d / "scene.json")["run"].get("fps", 24.0))
     if args.turntable:
-        rec = cache.read_ply(files[-1])
-        x = np.stack([rec["x"], rec["y"], rec["z"]], 1)[:, : len(size)]
-        (d / "turntable").mkdir(exist_ok=True)
-        for k in range(args.turntable):
-            img = render_particles(x, size, color, args.width, h, angle=2 * np.pi * k / args.turntable,
-                                   spacing=m['grid']['d0_m'])
-            iio.imwrite(d / "turntable" / cache.frame_name(k + 1, "png"), img)
-        print(f"wrote {args.turntable} views to {d / 'turntable'}")
+        if args.turntable < 1 or args.turntable > 3600:
+            raise ConfigError(f"--turntable {args.turntable} is out of range: valid range [1, 3600] views")
+        pick = files[-1] if not args.frame else d / "particles" / cache.frame_name(args.frame, "ply")
+        if not pick.exists():
+            raise ConfigError(f"--frame {args.frame}: no such frame in {d / 'particles'} "
+                              f"(valid range [1, {len(files)}])")
+        x = read_positions(pick, pics.dim)
+        field = pics.field(x) if pics.dim == 3 and not settings.preview else None
+        out = d / "turntable"
+        out.mkdir(exist_ok=True)
+        import imageio.v3 as iio
+        import numpy as np
+        for k in _progress_iter(range(args.turntable), "turntable"):
+            iio.imwrite(out / cache.frame_name(k + 1, "png"), pics.image(x, 2 * np.pi * k / args.turntable, field))
+        print(f"wrote {args.turntable} views of {pick.name} to {out}")
+        if args.video:
+            print(f"wrote {video(out, d / 'turntable.mp4', min(args.turntable, 24))}")
         return
-    for f in files:
-        rec = cache.read_ply(f)
-        x = np.stack([rec["x"], rec["y"], rec["z"]], 1)[:, : len(size)]
-        iio.imwrite(d / "render" / (f.stem + ".png"), render_particles(x, size, color, args.width, h, spacing=m['grid']['d0_m']))
-    print(f"wrote {len(files)} images to {d / 'render'}")
+    done = 0
+    for f in _progress_iter(files, "render"):
+        frame = int(f.stem)
+        png = d / "render" / cache.frame_name(frame, "png")
+        if png.exists() and not args.force and not args.mesh:
+            continue  # a finished image is kept: re-running continues where it stopped
+        pics.frame(read_positions(f, pics.dim), d, frame, render=True, mesh=args.mesh)
+        done += 1
+    print(f"rendered {done} frames to {d / 'render'}" + (f", meshes to {d / 'mesh'}" if args.mesh else ""))
+    if args.video:
+        print(f"wrote {video(d / 'render', d / 'render.mp4', fps)}")
+
+
+def _progress_iter(items, what):
+    """Iterate with a progress bar on a terminal, a line per 10 % otherwise."""
+    items = list(items)
+    if sys.stderr.isatty():
+        from rich.progress import track
+        yield from track(items, description=what, transient=True)
+        return
+    step = max(1, len(items) // 10)
+    for k, it in enumerate(items):
+        if k % step == 0:
+            print(f"{what}: {k}/{len(items)}", file=sys.stderr, flush=True)
+        yield it
 
 
 def main(argv=None) -> int:
@@ -114,7 +148,8 @@ def main(argv=None) -> int:
             out = run(RunSettings(scene=args.scene, out=args.out, frames=args.frames, fps=args.fps, res=args.res,
                                   dim=args.dim, arch=args.arch, sets=split_sets(args.set),
                                   render=not args.no_render, mesh=not args.no_mesh, seed=args.seed,
-                                  resume=args.resume, progress=not args.quiet))
+                                  resume=args.resume, progress=not args.quiet, width=args.width,
+                                  height=args.height, spp=args.spp, preview=args.preview))
             print(f"wrote {out}")
         elif args.cmd == "render":
             _render(args)

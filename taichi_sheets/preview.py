@@ -56,3 +56,48 @@ def render_particles(x: np.ndarray, size, color=(0.75, 0.88, 1.0), width: int = 
         col = np.asarray(color)[None, None, :] * (0.35 + 0.65 * (shade if np.ndim(shade) == 0 else shade[..., None]))
         img = img * (1.0 - cover[..., None]) + col * cover[..., None]
     return (np.clip(img, 0.0, 1.0) ** (1 / 2.2) * 255).astype(np.uint8)
+
+
+def render_spheres(x: np.ndarray, radius: float, camera, size, color=(0.75, 0.88, 1.0), width: int = 640,
+                   height: int = 360) -> np.ndarray:
+    """A fast look at 3D particles: each a shaded sphere of `radius` (m) seen through `camera` (a
+    render.camera.Camera), z-buffered, on a plain backdrop (NumPy only)."""
+    img = np.zeros((height, width, 3))
+    img[:] = np.linspace(0.22, 0.08, height)[:, None, None] * np.array([0.9, 0.95, 1.0])
+    if len(x) == 0:
+        return (img ** (1 / 2.2) * 255).astype(np.uint8)
+    f, r, u = camera.basis()
+    rel = np.asarray(x, float) - camera.position
+    z = rel @ f
+    ok = z > 1e-6
+    rel, z = rel[ok], z[ok]
+    th = np.tan(np.radians(camera.fov_deg) / 2)
+    sx = (rel @ r) / (z * th) * (height / 2) + width / 2
+    sy = height / 2 - (rel @ u) / (z * th) * (height / 2)
+    rp = radius / (z * th) * (height / 2)                  # radius in pixels
+    R = int(np.clip(np.ceil(np.percentile(rp, 90)), 1, 6))
+    zbuf = np.full((height, width), np.inf)
+    nz = np.zeros((height, width, 3))
+    light = np.array([0.45, 0.8, 0.35])
+    light /= np.linalg.norm(light)
+    for oy in range(-R, R + 1):
+        for ox in range(-R, R + 1):
+            px, py = np.round(sx).astype(int) + ox, np.round(sy).astype(int) + oy
+            dx_, dy_ = (px - sx) / np.maximum(rp, 0.5), (py - sy) / np.maximum(rp, 0.5)
+            q = dx_ ** 2 + dy_ ** 2
+            m = (q < 1.0) & (px >= 0) & (px < width) & (py >= 0) & (py < height)
+            if not m.any():
+                continue
+            depth = z[m] - radius * np.sqrt(1.0 - q[m])
+            idx = py[m] * width + px[m]
+            flat = zbuf.reshape(-1)
+            order = np.argsort(-depth)                       # far first, so the nearest wins
+            flat[idx[order]] = np.minimum(flat[idx[order]], depth[order])
+            win = flat[idx] == depth
+            nrm = (dx_[m, None] * r - dy_[m, None] * u - np.sqrt(1.0 - q[m])[:, None] * f)
+            nz.reshape(-1, 3)[idx[win]] = nrm[win]
+    hit = np.isfinite(zbuf)
+    lam = np.clip(nz @ light, 0.0, 1.0)
+    shade = (0.25 + 0.75 * lam)[..., None] * np.asarray(color)[None, None]
+    img[hit] = shade[hit]
+    return (np.clip(img, 0.0, 1.0) ** (1 / 2.2) * 255).astype(np.uint8)

@@ -29,6 +29,10 @@ class RunSettings:
     sets: dict = field(default_factory=dict)
     render: bool = True
     mesh: bool = True
+    width: int = 480
+    height: int = 270
+    spp: int = 2
+    preview: bool = False
     seed: int = 0
     resume: bool = False
     progress: bool = True
@@ -126,6 +130,9 @@ def run(s: RunSettings) -> Path:
         "solver": to_dict(params), "scene": scene.describe(),
     }
     cache.write_json(meta_path, meta)
+    from .pictures import PictureSettings, Pictures
+    pics = Pictures(scene.dim, sim.dx, sim.grid.size, scene.material.name, scene.camera,
+                    PictureSettings(s.width, s.height, s.spp, s.preview))
     prog = _progress(s.progress, frames, sim.frame)
     radius = np.float32(sim.d0)
     try:
@@ -136,11 +143,8 @@ def run(s: RunSettings) -> Path:
             rad = radius * d["level"].astype(np.float32) ** (1.0 / scene.dim)
             cache.write_ply(out / "particles" / cache.frame_name(sim.frame, "ply"), x, v, rad,
                             d["m"] * np.float32(sim.particle_mass_kg), d["flags"])
-            if s.render:
-                import imageio.v3 as iio
-                from .preview import render_particles
-                iio.imwrite(out / "render" / cache.frame_name(sim.frame, "png"),
-                            render_particles(x, sim.grid.size, scene.material.color, spacing=sim.d0))
+            if s.render or (s.mesh and scene.dim == 3):
+                pics.frame(x, out, sim.frame, render=s.render, mesh=s.mesh)
             rows.append(st)
             cache.write_stats(out / "stats.jsonl", rows)
             cache.save_checkpoint(out / CHECKPOINT, sim.state())

@@ -100,4 +100,5 @@ class Scene:
             "solids": [{"shape": s.shape.describe()} for s in self.solids],
             "emitters": [vars(e) | {"center": list(e.center), "velocity": list(e.velocity)} for e in self.emitters],
             "params": self.params,
+            "camera": {k: (list(v) if isinstance(v, (tuple, list)) else v) for k, v in self.camera.items()},
         }

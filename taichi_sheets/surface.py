@@ -196,8 +196,10 @@ def particle_fields(p, sheets, cells) -> tuple:
     return p.n, p.x, sheets.rho, p.stretch, p.axes, cells
 
 
-def reconstruct(x_np: np.ndarray, dx: float, size, params: SurfaceParams = SurfaceParams(), calibrate=True):
-    """Field and mesh of one particle frame given as NumPy positions (a cache on disk)."""
+def reconstruct(x_np: np.ndarray, dx: float, size, params: SurfaceParams = SurfaceParams(), calibrate=True,
+                mesh=True):
+    """(surface, field, mesh or None) of one particle frame given as NumPy positions (a cache on
+    disk); mesh=False skips the marching cubes."""
     from .config import SheetParams
     from .grid import Grid
     from .neighbors import CellSort
@@ -213,7 +215,7 @@ def reconstruct(x_np: np.ndarray, dx: float, size, params: SurfaceParams = Surfa
     surf = Surface(dx, size, params, calibrate)
     arrays = particle_fields(p, sh, cells)
     f = surf.compute(*arrays) if p.n else np.zeros(surf.nres, np.float32)
-    return surf, f, surf.mesh(f)
+    return surf, f, (surf.mesh(f) if mesh else None)
 
 
 _LEVELS: dict = {}

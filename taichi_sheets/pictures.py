@@ -1,0 +1,119 @@
+"""From particle frames to pictures and meshes: the surface mesh (mesh/NNNN.ply), the ray-traced
+image (render/NNNN.png), turntables and MP4 videos. Used by `run` as it goes and by `render`.
+2D runs (and `--preview`) get the fast particle images of preview.py instead."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import io as cache
+from .errors import ConfigError
+
+
+@dataclass
+class PictureSettings:
+    width: int = 640
+    height: int = 360
+    spp: int = 4            # jittered samples per pixel
+    preview: bool = False   # particles as shaded spheres instead of the ray-traced surface
+    mesh_format: str = "ply"
+
+    def __post_init__(self):
+        if not (8 <= self.width <= 8192) or not (8 <= self.height <= 8192):
+            raise ConfigError(f"--width {self.width} / --height {self.height} is out of range: valid range "
+                              "[8, 8192] pixels")
+        if not (1 <= self.spp <= 256):
+            raise ConfigError(f"--spp {self.spp} is out of range: valid range [1, 256] samples per pixel")
+        if self.mesh_format not in ("ply", "obj"):
+            raise ConfigError(f"--mesh-format {self.mesh_format!r} is not valid: one of ply, obj")
+
+
+class Pictures:
+    """Everything needed to turn frames of one run (dimension, grid, material, camera hints) into
+    images and meshes."""
+
+    def __init__(self, dim: int, dx: float, size, material: str, hints: dict | None, settings: PictureSettings):
+        self.dim, self.dx, self.size = dim, float(dx), np.asarray(size, float)
+        self.material, self.hints, self.s = material, hints or {}, settings
+
+    def image(self, x: np.ndarray, angle: float = 0.0, field=None) -> np.ndarray:
+        s = self.s
+        if self.dim == 2 or s.preview:
+            from .preview import render_particles, render_spheres
+            from .materials import PRESETS
+            color = PRESETS[self.material].color if self.material in PRESETS else (0.75, 0.88, 1.0)
+            if self.dim == 2:
+                return render_particles(x, self.size, color, s.width, None, angle=angle, spacing=0.5 * self.dx)
+            from .render.camera import preset
+            return render_spheres(x, 0.5 * self.dx, preset(self.size, self.hints, angle), self.size, color,
+                                  s.width, s.height)
+        from .render import optics_for, preset, render_field
+        surf, f = field if field is not None else self.field(x)
+        return render_field(f, surf.origin, surf.h, surf.level, self.size, preset(self.size, self.hints, angle),
+                            optics_for(self.material), s.width, s.height, s.spp)
+
+    def field(self, x):
+        from .surface import reconstruct
+        surf, f, _ = reconstruct(np.asarray(x, float), self.dx, self.size, mesh=False)
+        return surf, f
+
+    def frame(self, x: np.ndarray, out: Path, frame: int, render: bool = True, mesh: bool = True) -> None:
+        """Write mesh/NNNN.ply (3D) and render/NNNN.png for one frame (each only if asked)."""
+        field = None
+        if mesh and self.dim == 3:
+            field = self.field(x)
+            surf, f = field
+            m = surf.mesh(f)
+            (out / "mesh").mkdir(exist_ok=True)
+            path = out / "mesh" / cache.frame_name(frame, self.s.mesh_format)
+            if m is not None:
+                tmp = path.with_name(path.name + ".tmp")
+                m.export(tmp, file_type=self.s.mesh_format)
+                tmp.replace(path)
+        if render:
+            import imageio.v3 as iio
+            (out / "render").mkdir(exist_ok=True)
+            path = out / "render" / cache.frame_name(frame, "png")
+            tmp = path.with_name(path.stem + ".tmp.png")
+            iio.imwrite(tmp, self.image(x, field=None if self.s.preview else field))
+            tmp.replace(path)
+
+
+def read_positions(ply: Path, dim: int) -> np.ndarray:
+    rec = cache.read_ply(ply)
+    return np.stack([rec["x"], rec["y"], rec["z"]], 1)[:, :dim].astype(float)
+
+
+def for_cache(d: Path, settings: PictureSettings) -> tuple[Pictures, list[Path]]:
+    meta_path = d / "scene.json"
+    files = sorted((d / "particles").glob("*.ply"))
+    if not meta_path.exists() or not files:
+        raise ConfigError(f"render: {str(d)!r} holds no scene.json and particles/*.ply cache")
+    m = cache.read_json(meta_path)
+    dim = int(m["run"]["dim"])
+    size = np.array(m["grid"]["cells"]) * m["grid"]["dx_m"]
+    mat = m.get("scene", {}).get("material", {}).get("name", "water")
+    hints = m.get("scene", {}).get("camera", {})
+    return Pictures(dim, m["grid"]["dx_m"], size, mat, hints, settings), files
+
+
+def video(frames_dir: Path, out_path: Path, fps: float) -> Path:
+    """Assemble frames_dir/*.png into an H.264 MP4 (the `video` extra: imageio-ffmpeg)."""
+    try:
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        raise ConfigError("--video needs ffmpeg: pip install 'taichi-sheets[video]' (imageio-ffmpeg)") from None
+    import imageio.v2 as iio2
+    import imageio.v3 as iio
+    frames = sorted(frames_dir.glob("*.png"))
+    if not frames:
+        raise ConfigError(f"--video: no images in {frames_dir}")
+    tmp = out_path.with_name(out_path.stem + ".tmp.mp4")
+    with iio2.get_writer(str(tmp), fps=max(1.0, float(fps)), codec="libx264", quality=8,
+                         macro_block_size=1, format="FFMPEG") as w:
+        for f in frames:
+            w.append_data(iio.imread(f)[..., :3])
+    tmp.replace(out_path)
+    return out_path

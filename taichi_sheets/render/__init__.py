@@ -1,0 +1,53 @@
+"""Headless rendering (SPEC §5): camera presets, a Taichi ray tracer over the reconstructed surface
+field, and image output. `render_frame` turns one particle frame into an RGB image."""
+import numpy as np
+import taichi as ti
+
+from .camera import Camera, preset
+from .optics import Optics, optics_for
+from . import tracer
+
+SUN = np.array([0.45, 0.8, 0.35]) / np.linalg.norm([0.45, 0.8, 0.35])
+
+
+def render_field(field: np.ndarray, origin, h: float, level: float, size, camera: Camera, optics: Optics,
+                 width: int = 640, height: int = 360, spp: int = 4) -> np.ndarray:
+    """RGB uint8 image of the liquid f > level in a field sampled on nodes origin + I·h (m)."""
+    if not (8 <= width <= 8192 and 8 <= height <= 8192):
+        from ..errors import ConfigError
+        raise ConfigError(f"image size {width}×{height} is out of range: valid range [8, 8192] pixels per side")
+    size = np.asarray(size, float)
+    f = np.ascontiguousarray(field, dtype=np.float32)
+    on = np.argwhere(f > 0.25 * level)
+    if len(on):
+        lo = np.asarray(origin) + (on.min(0) - 2) * h
+        hi = np.asarray(origin) + (on.max(0) + 2) * h
+    else:
+        lo = hi = np.asarray(origin, float)
+    fd = ti.ndarray(ti.f32, f.shape)
+    fd.from_numpy(f)
+    img = ti.ndarray(ti.f32, (height, width, 3))
+    fwd, right, up = camera.basis()
+    v3 = lambda a: ti.Vector([float(c) for c in a])  # noqa: E731
+    checker = max(size) / 8.0
+    tracer.render(fd, v3(origin), float(h), ti.Vector(list(f.shape)), float(level), v3(lo), v3(hi),
+                  v3(camera.position), v3(fwd), v3(right), v3(up), float(np.tan(np.radians(camera.fov_deg) / 2)),
+                  width, height, int(spp), v3(SUN), checker, optics.ior, v3(optics.absorption),
+                  float(optics.scattering), v3(optics.albedo), float(max(8.0, sum(optics.absorption) / 3 +
+                                                                          optics.scattering, 40.0 / max(size))),
+                  img)
+    return (np.clip(img.to_numpy(), 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+
+
+def render_frame(x: np.ndarray, dx: float, size, material: str = "water", hints: dict | None = None,
+                 angle: float = 0.0, width: int = 640, height: int = 360, spp: int = 4, surface_params=None):
+    """Reconstruct the surface of particle positions x (N, 3) and render it; returns (image, surface
+    object, field) so a caller can also mesh the field."""
+    from ..surface import SurfaceParams, reconstruct
+    surf, f, _ = reconstruct(np.asarray(x, float), dx, size, surface_params or SurfaceParams(), mesh=False)
+    cam = preset(size, hints, angle)
+    img = render_field(f, surf.origin, surf.h, surf.level, size, cam, optics_for(material), width, height, spp)
+    return img, surf, f
+
+
+__all__ = ["Camera", "preset", "optics_for", "render_field", "render_frame", "SUN"]

@@ -1,0 +1,203 @@
+"""A headless ray tracer in Taichi kernels (runs wherever Taichi runs, `ti.cpu` included).
+
+It ray-marches the reconstructed surface field (the liquid is where f > level), refines each
+crossing by bisection, and shades the liquid as a dielectric: Fresnel (Schlick) reflection of the
+environment, refraction in and out (Snell), Beer–Lambert absorption along the path inside, and a
+single-scattering term for murky liquids. The environment is a sky gradient with a sun and a
+ground plane (y = 0) with a subtle checker; the liquid's shadow on the ground is the Beer–Lambert
+transmittance of a ray towards the sun, which is soft where the field is thin. A few jittered
+samples per pixel (deterministic hash, so two renders are identical), Reinhard tonemapping, gamma.
+"""
+import taichi as ti
+
+from ..funcs import hash01
+
+vec3 = ti.types.vector(3, ti.f32)
+
+
+@ti.func
+def _sample(field: ti.template(), p, origin, h, nres):
+    g = (p - origin) / h
+    val = 0.0
+    inside = True
+    for a in ti.static(range(3)):
+        if g[a] < 0.0 or g[a] > nres[a] - 1.001:
+            inside = False
+    if inside:
+        base = ti.cast(ti.floor(g), ti.i32)
+        f = g - base
+        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
+            w = 1.0
+            for a in ti.static(range(3)):
+                w *= f[a] if o[a] == 1 else 1.0 - f[a]
+            val += w * field[base + o]
+    return val
+
+
+@ti.func
+def _gradient(field: ti.template(), p, origin, h, nres):
+    e = 0.5 * h
+    g = ti.Vector([0.0, 0.0, 0.0])
+    for a in ti.static(range(3)):
+        d = ti.Vector([0.0, 0.0, 0.0])
+        d[a] = e
+        g[a] = (_sample(field, p + d, origin, h, nres) - _sample(field, p - d, origin, h, nres)) / (2.0 * e)
+    return g
+
+
+@ti.func
+def _box(o, d, lo, hi):
+    """Ray-box slab test: (t_near, t_far); empty when t_near > t_far."""
+    t0, t1 = -1e30, 1e30
+    for a in ti.static(range(3)):
+        inv = 1.0 / d[a] if ti.abs(d[a]) > 1e-12 else 1e30
+        ta = (lo[a] - o[a]) * inv
+        tb = (hi[a] - o[a]) * inv
+        t0 = ti.max(t0, ti.min(ta, tb))
+        t1 = ti.min(t1, ti.max(ta, tb))
+    return t0, t1
+
+
+@ti.func
+def _march(field: ti.template(), o, d, want_inside, origin, h, nres, level, lo, hi):
+    """First crossing along o + t·d into (want_inside) or out of the liquid; (hit, t)."""
+    t0, t1 = _box(o, d, lo, hi)
+    t0 = ti.max(t0, 0.0)
+    hit = False
+    t_hit = 0.0
+    step = 0.6 * h
+    if t0 < t1:
+        t = t0
+        prev = t
+        while t <= t1 and not hit:
+            v = _sample(field, o + t * d, origin, h, nres)
+            if (v > level) == want_inside:
+                a, b = prev, t
+                for _ in ti.static(range(8)):  # bisection
+                    m = 0.5 * (a + b)
+                    if (_sample(field, o + m * d, origin, h, nres) > level) == want_inside:
+                        b = m
+                    else:
+                        a = m
+                hit = True
+                t_hit = b
+            prev = t
+            t += step
+    return hit, t_hit
+
+
+@ti.func
+def _inside_length(field: ti.template(), o, d, origin, h, nres, level, lo, hi):
+    """Length of liquid crossed along o + t·d, t > 0 (for shadows), smoothed near the surface."""
+    t0, t1 = _box(o, d, lo, hi)
+    t0 = ti.max(t0, 0.0)
+    L = 0.0
+    step = 1.0 * h
+    if t0 < t1:
+        t = t0
+        while t <= t1:
+            v = _sample(field, o + t * d, origin, h, nres)
+            L += ti.min(ti.max(v / (2.0 * level), 0.0), 1.0) * step
+            t += step
+    return L
+
+
+@ti.func
+def _sky(d, sun):
+    up = ti.max(d[1], 0.0)
+    col = (1.0 - up) * ti.Vector([0.7, 0.8, 0.95]) + up * ti.Vector([0.18, 0.35, 0.8])
+    s = ti.max(d.dot(sun), 0.0)
+    col += ti.Vector([1.0, 0.95, 0.85]) * (12.0 * ti.pow(s, 800.0) + 0.25 * ti.pow(s, 8.0))
+    return col
+
+
+@ti.func
+def _environment(field: ti.template(), o, d, sun, origin, h, nres, level, lo, hi, checker, sig_shadow):
+    col = _sky(d, sun)
+    if d[1] < -1e-6:
+        t = -o[1] / d[1]
+        if t > 0.0:
+            g = o + t * d
+            cx = ti.cast(ti.floor(g[0] / checker), ti.i32)
+            cz = ti.cast(ti.floor(g[2] / checker), ti.i32)
+            base = 0.36 if (cx + cz) % 2 == 0 else 0.30
+            L = _inside_length(field, g + 1e-4 * sun, sun, origin, h, nres, level, lo, hi)
+            shadow = ti.exp(-sig_shadow * L)
+            light = 0.35 + 0.75 * shadow * ti.max(sun[1], 0.0)
+            far = ti.exp(-0.02 * t / checker)   # fade into the horizon
+            ground = base * light * ti.Vector([1.0, 0.97, 0.92])
+            col = far * ground + (1.0 - far) * _sky(ti.Vector([d[0], 0.0, d[2]]).normalized(), sun)
+    return col
+
+
+@ti.func
+def _refract(d, n, eta):
+    """Snell: refract unit d through a surface with unit normal n (facing d's origin side), index
+    ratio eta = n1/n2; (ok, direction), not ok on total internal reflection."""
+    c = -n.dot(d)
+    k = 1.0 - eta * eta * (1.0 - c * c)
+    out = d
+    ok = k >= 0.0
+    if ok:
+        out = (eta * d + (eta * c - ti.sqrt(k)) * n).normalized()
+    return ok, out
+
+
+@ti.func
+def _fresnel(c, ior):
+    r0 = (1.0 - ior) / (1.0 + ior)
+    r0 *= r0
+    return r0 + (1.0 - r0) * ti.pow(1.0 - ti.min(ti.max(c, 0.0), 1.0), 5.0)
+
+
+@ti.kernel
+def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.vector(3, ti.i32), level: ti.f32,
+           lo: vec3, hi: vec3, cam: vec3, fwd: vec3, right: vec3, up: vec3, tan_half: ti.f32, width: ti.i32,
+           height: ti.i32, spp: ti.i32, sun: vec3, checker: ti.f32, ior: ti.f32, sigma_a: vec3, sigma_s: ti.f32,
+           albedo: vec3, sig_shadow: ti.f32, img: ti.types.ndarray()):
+    aspect = width / height
+    for px, py in ti.ndrange(width, height):
+        acc = ti.Vector([0.0, 0.0, 0.0])
+        for s in range(spp):
+            jx = hash01(px, py, 2 * s) if spp > 1 else 0.5
+            jy = hash01(px, py, 2 * s + 1) if spp > 1 else 0.5
+            u = (2.0 * (px + jx) / width - 1.0) * tan_half * aspect
+            v = (1.0 - 2.0 * (py + jy) / height) * tan_half
+            d = (fwd + u * right + v * up).normalized()
+            col = ti.Vector([0.0, 0.0, 0.0])
+            hit, t = _march(field, cam, d, True, origin, h, nres, level, lo, hi)
+            if not hit:
+                col = _environment(field, cam, d, sun, origin, h, nres, level, lo, hi, checker, sig_shadow)
+            else:
+                p = cam + t * d
+                n = -_gradient(field, p, origin, h, nres).normalized(1e-12)   # outward
+                if n.dot(d) > 0.0:
+                    n = -n
+                F = _fresnel(-n.dot(d), ior)
+                refl = d - 2.0 * d.dot(n) * n
+                col = F * _environment(field, p + 2e-3 * h * n, refl, sun, origin, h, nres, level, lo, hi, checker,
+                                       sig_shadow)
+                ok, dt = _refract(d, n, 1.0 / ior)
+                if ok:
+                    q0 = p - 0.5 * h * n
+                    hit2, t2 = _march(field, q0, dt, False, origin, h, nres, level, lo, hi)
+                    L = t2 + 0.5 * h
+                    q = q0 + t2 * dt
+                    out_d = dt
+                    if hit2:
+                        n2 = _gradient(field, q, origin, h, nres).normalized(1e-12)  # inward → facing the inside
+                        n2 = -n2
+                        if n2.dot(dt) > 0.0:
+                            n2 = -n2
+                        ok2, d2 = _refract(dt, n2, ior)
+                        out_d = d2 if ok2 else dt - 2.0 * dt.dot(n2) * n2
+                    bg = _environment(field, q + 0.5 * h * out_d, out_d, sun, origin, h, nres, level, lo, hi, checker,
+                                      sig_shadow)
+                    T = ti.exp(-(sigma_a + sigma_s) * L)                     # Beer–Lambert
+                    scat = (1.0 - ti.exp(-sigma_s * L)) * albedo * (0.35 + 0.65 * ti.max(sun[1], 0.0))
+                    col += (1.0 - F) * (T * bg + scat)
+            acc += col
+        c = 1.6 * acc / spp                            # exposure
+        c = c / (1.0 + c)                              # Reinhard
+        for k in ti.static(range(3)):
+            img[py, px, k] = ti.pow(ti.min(ti.max(c[k], 0.0), 1.0), 1.0 / 2.2)
