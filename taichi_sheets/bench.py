@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import platform
+
+import numpy as np
 import time
 from pathlib import Path
 
@@ -228,11 +230,61 @@ def sheets(out: Path, res_cells: int, frames: int, arch: str, seed: int = 0, sce
     return res
 
 
+def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 4) -> dict:
+    """Seconds per frame for surface reconstruction (field), meshing and ray-traced images at
+    640×360 and 1280×720, against particle count (the `drop` scene, 6 frames in)."""
+    import taichi as ti
+
+    from .render import optics_for, preset, render_field
+    from .scenes import load_scene
+    from .solver import Simulation
+    from .surface import reconstruct
+    scene = load_scene("drop", 3)
+    rows = []
+    for k, res in enumerate(levels):
+        sim = Simulation(scene, res=res)
+        for _ in range(6):
+            sim.step(1.0 / scene.fps)
+        x = sim.p.numpy()["x"].astype(float)
+        if k == 0:  # compile every kernel once
+            s0, f0, _ = reconstruct(x, sim.dx, sim.grid.size)
+            render_field(f0, s0.origin, s0.h, s0.level, sim.grid.size, preset(sim.grid.size, scene.camera),
+                         optics_for("water"), 64, 36, 1)
+        t0 = time.perf_counter()
+        surf, f, _ = reconstruct(x, sim.dx, sim.grid.size, mesh=False)
+        ti.sync()
+        t_field = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        m = surf.mesh(f)
+        t_mesh = time.perf_counter() - t0
+        row = dict(res=res, particles=len(x), field_nodes=int(np.prod(f.shape)), field_s=t_field, mesh_s=t_mesh,
+                   faces=0 if m is None else len(m.faces))
+        for w, h in ((640, 360), (1280, 720)):
+            t0 = time.perf_counter()
+            render_field(f, surf.origin, surf.h, surf.level, sim.grid.size, preset(sim.grid.size, scene.camera),
+                         optics_for("water"), w, h, spp)
+            row[f"render_{w}x{h}_s"] = time.perf_counter() - t0
+        rows.append(row)
+    res = {"benchmark": "surface_and_render", "machine": _machine(arch), "scene": "drop", "spp": spp, "rows": rows}
+    print(f"\nSurface + render seconds per frame (drop scene, {spp} samples/pixel, backend {arch})")
+    print(f"{'res':>4} {'particles':>9} {'field nodes':>11} {'field s':>8} {'mesh s':>7} {'faces':>8} "
+          f"{'640x360 s':>9} {'1280x720 s':>10}")
+    for r in rows:
+        print(f"{r['res']:>4} {r['particles']:>9} {r['field_nodes']:>11} {r['field_s']:>8.2f} {r['mesh_s']:>7.2f} "
+              f"{r['faces']:>8} {r['render_640x360_s']:>9.2f} {r['render_1280x720_s']:>10.2f}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"render_{arch}.json").write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {out / f'render_{arch}.json'}")
+    return res
+
+
 def main(args) -> None:
     arch = backend.init(args.arch)
     out = Path(args.out)
     if args.what == "dam-break":
         dam_break(out, args.quick, arch)
+    elif args.what == "render":
+        render(out, arch, (24, 32) if args.quick else (24, 32, 48))
     elif args.what == "sheets":
         sheets(out, args.res, args.frames, arch, scene_name=args.scene or "sheet")
     else:

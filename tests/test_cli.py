@@ -136,3 +136,27 @@ def test_resume_after_kill_continues_from_last_frame(tmp_path):
     assert [row["frame"] for row in rows] == list(range(1, 9))
     a, b = cache.read_ply(full / "particles" / "0008.ply"), cache.read_ply(cut / "particles" / "0008.ply")
     assert np.array_equal(a, b)  # the resumed run is the uninterrupted one, bit for bit
+
+
+def test_3d_run_writes_meshes_and_images_and_render_makes_turntable_and_video(tmp_path, capsys):
+    out = tmp_path / "drop"
+    rc = cli.main(["run", "drop", "--res", "16", "--frames", "2", "--out", str(out), "--quiet",
+                   "--width", "48", "--height", "32", "--spp", "1"])
+    assert rc == 0
+    import trimesh
+    mesh = trimesh.load(out / "mesh" / "0002.ply")
+    assert mesh.is_watertight and len(mesh.faces) > 100
+    assert (out / "render" / "0002.png").exists()
+    stats = [json.loads(line) for line in (out / "stats.jsonl").read_text().splitlines()]
+    assert {"n_thin", "n_inserted", "n_removed", "mass"} <= set(stats[-1])
+    rc = cli.main(["render", str(out), "--turntable", "3", "--width", "32", "--height", "24", "--spp", "1",
+                   "--video"])
+    assert rc == 0
+    assert sorted(p.name for p in (out / "turntable").glob("*.png")) == ["0001.png", "0002.png", "0003.png"]
+    assert (out / "turntable.mp4").stat().st_size > 0
+    rc = cli.main(["render", str(out), "--preview", "--force", "--width", "32", "--height", "24"])
+    assert rc == 0
+    rc, err = _cli(["render", str(out), "--width", "3"], capsys)
+    assert rc == 2 and "--width 3" in err and "[8, 8192]" in err
+    rc, err = _cli(["render", str(tmp_path / "nothing")], capsys)
+    assert rc == 2 and "no scene.json" in err
