@@ -8,7 +8,7 @@ substep, particle), so one seed reproduces a run bit for bit.
 import numpy as np
 import taichi as ti
 
-from .funcs import hash01, ivec3, lin, row_span, rows_begin, sym_eig
+from .funcs import hash01, ivec3, lin, row_span, rows_begin, sym_eig, unlin
 from .grid import full_lattice_density
 from .neighbors import CellSort, _exclusive_scan
 from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
@@ -30,7 +30,7 @@ def _coarse_density(dim: ti.template(), count: ti.types.ndarray(), res: ivec3, n
         for c in range(nc):
             tmp[c] = coarse[c]
         for c in range(nc):
-            I = _unlin(dim, c, res)
+            I = unlin(dim, c, res)
             s = 0.0
             for o in ti.static(range(-2, 3)):
                 J = I
@@ -43,18 +43,6 @@ def _coarse_density(dim: ti.template(), count: ti.types.ndarray(), res: ivec3, n
             coarse[c] = s
     for c in range(nc):
         coarse[c] *= inv_full
-
-
-@ti.func
-def _unlin(dim: ti.template(), c, res):
-    I = ti.Vector([0] * dim)
-    I[0] = c % res[0]
-    if ti.static(dim == 2):
-        I[1] = c // res[0]
-    if ti.static(dim == 3):
-        I[1] = (c // res[0]) % res[1]
-        I[2] = c // (res[0] * res[1])
-    return I
 
 
 @ti.func
