@@ -55,8 +55,10 @@ class Pictures:
                             optics_for(self.material), s.width, s.height, s.spp)
 
     def field(self, x):
-        from .surface import reconstruct
-        surf, f, _ = reconstruct(np.asarray(x, float), self.dx, self.size, mesh=False)
+        if getattr(self, "_rec", None) is None:
+            from .surface import Reconstructor
+            self._rec = Reconstructor(self.dx, self.size)
+        surf, f, _ = self._rec(np.asarray(x, float), mesh=False)
         return surf, f
 
     def frame(self, x: np.ndarray, out: Path, frame: int, render: bool = True, mesh: bool = True) -> None:

@@ -196,26 +196,41 @@ def particle_fields(p, sheets, cells) -> tuple:
     return p.n, p.x, sheets.rho, p.stretch, p.axes, cells
 
 
+class Reconstructor:
+    """Everything one domain's surface needs (grid, particle buffers, sort, sheet analysis, field),
+    allocated once and reused frame after frame: allocating Taichi arrays per frame grew a long
+    run's memory by gigabytes and slowed it down."""
+
+    def __init__(self, dx: float, size, params: SurfaceParams = SurfaceParams(), calibrate: bool = True):
+        from .config import SheetParams
+        from .grid import Grid
+        from .neighbors import CellSort
+        from .particles import Particles
+        from .sheets import Sheets
+        self.size = np.asarray(size, float)
+        res = tuple(int(round(s / dx)) for s in self.size)
+        self.grid = Grid(3, res, dx)
+        self.p = Particles(3, 1024)
+        self.cells = CellSort(3, res, dx)
+        self.sheets = Sheets(3, self.grid, SheetParams())
+        self.surf = Surface(dx, self.size, params, calibrate)
+
+    def __call__(self, x_np: np.ndarray, mesh: bool = True):
+        """(surface, field, mesh or None) of one particle frame (NumPy positions)."""
+        p = self.p
+        p.n = 0
+        p.reserve(len(x_np))
+        p.add(x_np, np.zeros_like(x_np))
+        surf = self.surf
+        f = surf.compute(*particle_fields(p, self.sheets, self.cells)) if p.n else np.zeros(surf.nres, np.float32)
+        return surf, f, (surf.mesh(f) if mesh else None)
+
+
 def reconstruct(x_np: np.ndarray, dx: float, size, params: SurfaceParams = SurfaceParams(), calibrate=True,
                 mesh=True):
     """(surface, field, mesh or None) of one particle frame given as NumPy positions (a cache on
-    disk); mesh=False skips the marching cubes."""
-    from .config import SheetParams
-    from .grid import Grid
-    from .neighbors import CellSort
-    from .particles import Particles
-    from .sheets import Sheets
-    size = np.asarray(size, float)
-    res = tuple(int(round(s / dx)) for s in size)
-    grid = Grid(3, res, dx)
-    p = Particles(3, max(1024, len(x_np)))
-    p.add(x_np, np.zeros_like(x_np))
-    cells = CellSort(3, res, dx)
-    sh = Sheets(3, grid, SheetParams())
-    surf = Surface(dx, size, params, calibrate)
-    arrays = particle_fields(p, sh, cells)
-    f = surf.compute(*arrays) if p.n else np.zeros(surf.nres, np.float32)
-    return surf, f, (surf.mesh(f) if mesh else None)
+    disk); mesh=False skips the marching cubes. For many frames keep a `Reconstructor`."""
+    return Reconstructor(dx, size, params, calibrate)(x_np, mesh)
 
 
 _LEVELS: dict = {}

@@ -10,6 +10,19 @@ from . import tracer
 SUN = np.array([0.45, 0.8, 0.35]) / np.linalg.norm([0.45, 0.8, 0.35])
 
 
+_BUFFERS: dict = {}
+
+
+def _buffer(shape):
+    """Taichi arrays reused across frames of one shape (allocating them per frame grows memory)."""
+    key = tuple(int(k) for k in shape)
+    if key not in _BUFFERS:
+        if len(_BUFFERS) > 8:
+            _BUFFERS.clear()
+        _BUFFERS[key] = ti.ndarray(ti.f32, key)
+    return _BUFFERS[key]
+
+
 def render_field(field: np.ndarray, origin, h: float, level: float, size, camera: Camera, optics: Optics,
                  width: int = 640, height: int = 360, spp: int = 4) -> np.ndarray:
     """RGB uint8 image of the liquid f > level in a field sampled on nodes origin + I·h (m)."""
@@ -24,9 +37,9 @@ def render_field(field: np.ndarray, origin, h: float, level: float, size, camera
         hi = np.asarray(origin) + (on.max(0) + 2) * h
     else:
         lo = hi = np.asarray(origin, float)
-    fd = ti.ndarray(ti.f32, f.shape)
+    fd = _buffer(f.shape)
     fd.from_numpy(f)
-    img = ti.ndarray(ti.f32, (height, width, 3))
+    img = _buffer((height, width, 3))
     fwd, right, up = camera.basis()
     v3 = lambda a: ti.Vector([float(c) for c in a])  # noqa: E731
     checker = max(size) / 8.0
