@@ -86,7 +86,7 @@ def _render(args) -> None:
 
     from . import backend
     from . import io as cache
-    from .pictures import PictureSettings, for_cache, read_positions, video
+    from .pictures import PictureSettings, for_cache, mesh_field, read_positions, video
     settings = PictureSettings(args.width, args.height, args.spp, args.preview, args.mesh_format)
     d = Path(args.dir)
     pics, files = for_cache(d, settings)
@@ -95,12 +95,14 @@ def _render(args) -> None:
     if args.turntable:
         if args.turntable < 1 or args.turntable > 3600:
             raise ConfigError(f"--turntable {args.turntable} is out of range: valid range [1, 3600] views")
-        pick = files[-1] if not args.frame else d / "particles" / cache.frame_name(args.frame, "ply")
+        pick = files[-1] if not args.frame else files[0].parent / cache.frame_name(args.frame, files[0].suffix[1:])
         if not pick.exists():
             raise ConfigError(f"--frame {args.frame}: no such frame in {d / 'particles'} "
                               f"(valid range [1, {len(files)}])")
-        x = read_positions(pick, pics.dim)
-        field = pics.field(x) if pics.dim == 3 and not settings.preview else None
+        meshes = pick.parent.name == "mesh"
+        x = None if meshes else read_positions(pick, pics.dim)
+        field = mesh_field(pick, pics.dx, pics.size) if meshes else \
+            (pics.field(x) if pics.dim == 3 and not settings.preview else None)
         out = d / "turntable"
         out.mkdir(exist_ok=True)
         import imageio.v3 as iio
@@ -117,7 +119,12 @@ def _render(args) -> None:
         png = d / "render" / cache.frame_name(frame, "png")
         if png.exists() and not args.force and not args.mesh:
             continue  # a finished image is kept: re-running continues where it stopped
-        pics.frame(read_positions(f, pics.dim), d, frame, render=True, mesh=args.mesh)
+        if f.parent.name == "mesh":  # a cache of meshes only: render them
+            import imageio.v3 as iio
+            png.parent.mkdir(exist_ok=True)
+            iio.imwrite(png, pics.image(None, 0.0, mesh_field(f, pics.dx, pics.size)))
+        else:
+            pics.frame(read_positions(f, pics.dim), d, frame, render=True, mesh=args.mesh)
         done += 1
     print(f"rendered {done} frames to {d / 'render'}" + (f", meshes to {d / 'mesh'}" if args.mesh else ""))
     if args.video:

@@ -40,7 +40,7 @@ class Pictures:
 
     def image(self, x: np.ndarray, angle: float = 0.0, field=None) -> np.ndarray:
         s = self.s
-        if self.dim == 2 or s.preview:
+        if (self.dim == 2 or s.preview) and x is not None:
             from .preview import render_particles, render_spheres
             from .materials import PRESETS
             color = PRESETS[self.material].color if self.material in PRESETS else (0.75, 0.88, 1.0)
@@ -83,16 +83,40 @@ class Pictures:
             tmp.replace(path)
 
 
+def mesh_field(path: Path, dx: float, size, refine: int = 2):
+    """A field the renderer can march (1 inside, 0 outside, level 0.5) from a closed mesh file (a
+    cache that holds meshes and no particles): voxelised at the surface grid's spacing, filled,
+    and smoothed over about one voxel."""
+    import trimesh
+    from scipy.ndimage import gaussian_filter
+
+    from .surface import Surface
+    mesh = trimesh.load(path, force="mesh")
+    surf = Surface(dx, size, calibrate=False)
+    f = np.zeros(surf.nres, np.float32)
+    if len(mesh.faces):
+        pts = mesh.voxelized(pitch=surf.h).fill().points
+        idx = np.round((pts - surf.origin) / surf.h).astype(int)
+        ok = np.all((idx >= 0) & (idx < np.array(surf.nres)), axis=1)
+        f[tuple(idx[ok].T)] = 1.0
+        f = gaussian_filter(f, 0.7).astype(np.float32)
+    surf.level = 0.5
+    return surf, f
+
+
 def read_positions(ply: Path, dim: int) -> np.ndarray:
     rec = cache.read_ply(ply)
     return np.stack([rec["x"], rec["y"], rec["z"]], 1)[:, :dim].astype(float)
 
 
 def for_cache(d: Path, settings: PictureSettings) -> tuple[Pictures, list[Path]]:
+    """The pictures of a cache and its frames: particles/*.ply, or else mesh/*.ply|obj."""
     meta_path = d / "scene.json"
     files = sorted((d / "particles").glob("*.ply"))
+    if not files:
+        files = sorted(p for p in (d / "mesh").glob("*.*") if p.suffix in (".ply", ".obj"))
     if not meta_path.exists() or not files:
-        raise ConfigError(f"render: {str(d)!r} holds no scene.json and particles/*.ply cache")
+        raise ConfigError(f"render: {str(d)!r} holds no scene.json with particles/*.ply or mesh/*.ply cache")
     m = cache.read_json(meta_path)
     dim = int(m["run"]["dim"])
     size = np.array(m["grid"]["cells"]) * m["grid"]["dx_m"]

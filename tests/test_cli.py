@@ -154,6 +154,15 @@ def test_3d_run_writes_meshes_and_images_and_render_makes_turntable_and_video(tm
     assert rc == 0
     assert sorted(p.name for p in (out / "turntable").glob("*.png")) == ["0001.png", "0002.png", "0003.png"]
     assert (out / "turntable.mp4").stat().st_size > 0
+    # a cache of meshes only renders too, and looks like the render from its particles
+    import imageio.v3 as iio
+    import shutil
+    assert cli.main(["render", str(out), "--force", "--width", "48", "--height", "32", "--spp", "1"]) == 0
+    from_particles = iio.imread(out / "render" / "0002.png").astype(float)
+    shutil.rmtree(out / "particles")
+    assert cli.main(["render", str(out), "--force", "--width", "48", "--height", "32", "--spp", "1"]) == 0
+    from_meshes = iio.imread(out / "render" / "0002.png").astype(float)
+    assert np.mean(np.abs(from_meshes - from_particles).max(-1) > 24) < 0.15
     rc = cli.main(["render", str(out), "--preview", "--force", "--width", "32", "--height", "24"])
     assert rc == 0
     rc, err = _cli(["render", str(out), "--width", "3"], capsys)
