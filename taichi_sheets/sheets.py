@@ -365,7 +365,6 @@ class Sheets:
         self.csort = CellSort(dim, grid.res, grid.dx)
         self.steps = 0
         self.n_accepted = 0
-        self.counters = dict(n_inserted=0, n_removed=0, n_candidates=0)
 
     def _ensure(self, cap):
         if cap > self.cap:
@@ -399,7 +398,6 @@ class Sheets:
         prm = self.prm
         k = _remove(p.x, p.m, p.flags, p.n, self.rho, self.near, self.near_d2, self.mark, prm.remove_density,
                     (prm.beta_dist * self.d0) ** 2, prm.remove_probability, self.seed, self.steps)
-        self.counters["n_removed"] += k
         return k
 
     def select(self, p, cells) -> int:
@@ -413,7 +411,6 @@ class Sheets:
         _candidates(d, False, *common, c.x, c.v, c.m, c.level, c.flags)
         _exclusive_scan(self.ccount, self.coff, self.bsum, p.n)
         nc = int(self.coff[p.n])
-        self.counters["n_candidates"] += nc
         self.cand.n = 0
         if nc == 0:
             return 0
@@ -440,7 +437,6 @@ class Sheets:
             _insert(p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, n0, c.x, c.v, c.level, c.flags, c.n,
                     self.cacc, self.caoff, self.kpar)
             p.n = n0 + k
-        self.counters["n_inserted"] += k
         return k
 
     def _ensure_cand(self, cap):

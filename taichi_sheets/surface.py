@@ -118,19 +118,16 @@ def _splat(centre: ti.types.ndarray(), G: ti.types.ndarray(), reach: ti.types.nd
                 ti.atomic_add(field[I], w)
 
 
-def _lattice_iso(r_iso: float, d0: float) -> tuple[float, float]:
-    """(full, iso): the field inside a full lattice of isotropic kernels, and its value half a
-    spacing beyond the last layer of a half-space of them (the iso-level)."""
+def _lattice_full(r_iso: float, d0: float) -> float:
+    """The field inside a full lattice of isotropic kernels (the normaliser: interior reads 1)."""
     k = int(np.ceil(r_iso / d0)) + 2
     ax = (np.arange(-k, k + 1)) * d0
     pts = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
 
-    def field(at, pts):
+    def field(at):
         q2 = np.sum((pts - at) ** 2, 1) / r_iso ** 2
         return float(np.sum(np.where(q2 < 1, (1 - q2) ** 3, 0.0)))
-    full = np.mean([field(np.array(o), pts) for o in ([0, 0, 0], [0.5 * d0] * 3)])
-    half = pts[pts[:, 1] <= 0]
-    return full, field(np.array([0.0, 0.5 * d0, 0.0]), half)
+    return float(np.mean([field(np.array(o)) for o in ([0, 0, 0], [0.5 * d0] * 3)]))
 
 
 class Surface:
@@ -144,7 +141,7 @@ class Surface:
             raise ConfigError("surface meshes are 3D only (2D runs write particles and images)")
         self.h = self.dx / params.refine
         self.r_iso = params.radius * self.d0
-        self.full, _ = _lattice_iso(self.r_iso, self.d0)
+        self.full = _lattice_full(self.r_iso, self.d0)
         self.level = calibrated_level(params) if calibrate else 0.5
         pad = int(np.ceil(self.r_iso / self.h)) + 1  # room for the kernels beyond the walls, and a closed mesh
         self.origin = -pad * self.h * np.ones(3)
@@ -252,7 +249,3 @@ def calibrated_level(params: SurfaceParams) -> float:
         ys = surf.origin[1] + np.arange(len(column)) * surf.h
         _LEVELS[key] = float(np.interp(n * d0, ys, column))
     return _LEVELS[key]
-
-
-def with_overrides(params: SurfaceParams, items: dict) -> SurfaceParams:
-    return dataclasses.replace(params, **items)
