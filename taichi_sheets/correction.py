@@ -48,9 +48,12 @@ def _offsets(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
                 for rb in range(lo[1], hi[1] + 1):
                     p0, p1 = row_span(dim, ra, rb, xi, r_i, dx, res, start)
                     for j in range(p0, p1):
-                        if j != i and m[j] > 0.0:
-                            rbar = 0.5 * (r_i + _radius(dim, lvl[j], d0))
-                            s = M @ (xi - x[j])
+                        rbar = 0.5 * (r_i + _radius(dim, lvl[j], d0))
+                        d = xi - x[j]
+                        # M's eigenvalues are ½(1 + g_a) ≥ 1, so |M d| ≥ |d|: most pairs are out
+                        # of reach before the product
+                        if d.norm_sqr() < rbar * rbar and j != i and m[j] > 0.0:
+                            s = M @ d
                             ds2 = s.norm_sqr()
                             if ds2 < rbar * rbar and ds2 > 1e-8 * rbar * rbar:
                                 ds = ti.sqrt(ds2)

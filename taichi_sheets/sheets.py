@@ -73,17 +73,6 @@ def _cell_of(dim: ti.template(), xp, dx, res):
 
 
 @ti.func
-def _reflect(dim: ti.template(), mask: ti.template(), xj, xi, wall):
-    """Offset from xi of xj mirrored across the walls of the axes in `mask` (wall[a]: the plane's
-    coordinate, 0 or L_a)."""
-    d = xj - xi
-    for a in ti.static(range(dim)):
-        if ti.static((mask >> a) & 1):
-            d[a] = 2.0 * wall[a] - xj[a] - xi[a]
-    return d
-
-
-@ti.func
 def _near_walls(dim: ti.template(), xi, h, L):
     """Bit a set when a domain wall lies within h along axis a, and that wall's coordinate."""
     near_walls = 0
@@ -97,81 +86,146 @@ def _near_walls(dim: ti.template(), xi, h, L):
     return near_walls, wall
 
 
-@ti.kernel
-def _analyse(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-             fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
-             start: ti.types.ndarray(), coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
-             inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
-             nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(), near: ti.types.ndarray(),
-             near_d2: ti.types.ndarray(), stats: ti.types.ndarray()):
-    """One gather per particle the coarse density cannot clear (and every inserted particle, whose
-    removal test needs its nearest neighbour): Eq. 12 density and the sums of Eq. 17–18; where
-    ρ ≤ α_∂Ω, the covariance's eigen-decomposition (Eq. 19), the outward normal and the thin flag
-    (Eq. 20). Mirror images across nearby domain walls make a wall read as liquid continuing (a
-    pool on the floor is neither "surface" nor "thin" there); they lie inside the direct ball, so
-    the one pass serves them too. Interior particles read the coarse density and identity."""
-    stats[0] = 0
+@ti.func
+def _mirrored(dim: ti.template(), mask: ti.template(), d, xj, xi, wall):
+    """Offset from x_i of x_j's image across the walls of the axes in `mask` (wall[a]: the plane's
+    coordinate, 0 or L_a), from the direct offset d = x_j − x_i."""
+    for a in ti.static(range(dim)):
+        if ti.static((mask >> a) & 1):
+            d[a] = 2.0 * wall[a] - xj[a] - xi[a]
+    return d
+
+
+@ti.func
+def _density_sum(dim: ti.template(), mirror: ti.template(), x: ti.template(), m: ti.template(), i, xi, h,
+                 near_walls, wall, dx, res, start: ti.template()):
+    """Σ_j m_j W_smooth(|x_j − x_i|, h) (Eq. 12), with (static `mirror`) the images of the
+    neighbours across the nearby walls (they lie inside the direct ball: one pass), and the
+    nearest particle j ≠ i with mass."""
     inv_h2 = 1.0 / (h * h)
+    srho = 0.0
+    best, best_d2 = -1, 1e30
+    lo, hi = rows_begin(dim, xi, h, dx, res)
+    for ra in range(lo[0], hi[0] + 1):
+        for rb in range(lo[1], hi[1] + 1):
+            p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
+            for j in range(p0, p1):
+                xj = x[j]
+                d = xj - xi
+                r2 = d.norm_sqr()
+                mj = m[j]
+                srho += mj * ti.max(1.0 - r2 * inv_h2, 0.0)
+                if r2 < best_d2 and j != i and mj > 0.0:
+                    best, best_d2 = j, r2
+                if ti.static(mirror):
+                    for mask in ti.static(range(1, 2 ** dim)):
+                        if (near_walls & mask) == mask:
+                            q2 = _mirrored(dim, mask, d, xj, xi, wall).norm_sqr()
+                            srho += mj * ti.max(1.0 - q2 * inv_h2, 0.0)
+    return srho, best, best_d2
+
+
+@ti.func
+def _moment_sums(dim: ti.template(), mirror: ti.template(), x: ti.template(), m: ti.template(), xi, h,
+                 near_walls, wall, dx, res, start: ti.template()):
+    """Σ w, Σ w d, Σ w d dᵀ over the neighbours with mass (and with `mirror` their wall images),
+    d = x_j − x_i, w = W_smooth (Eq. 17–18)."""
+    inv_h2 = 1.0 / (h * h)
+    sw = 0.0
+    swd = ti.Vector([0.0] * dim)
+    swdd = ti.Matrix.zero(ti.f32, dim, dim)
+    lo, hi = rows_begin(dim, xi, h, dx, res)
+    for ra in range(lo[0], hi[0] + 1):
+        for rb in range(lo[1], hi[1] + 1):
+            p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
+            for j in range(p0, p1):
+                xj = x[j]
+                d = xj - xi
+                w = ti.select(m[j] > 0.0, ti.max(1.0 - d.norm_sqr() * inv_h2, 0.0), 0.0)
+                sw += w
+                swd += w * d
+                swdd += w * d.outer_product(d)
+                if ti.static(mirror):
+                    for mask in ti.static(range(1, 2 ** dim)):
+                        if (near_walls & mask) == mask:
+                            e = _mirrored(dim, mask, d, xj, xi, wall)
+                            we = ti.select(m[j] > 0.0, ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0), 0.0)
+                            sw += we
+                            swd += we * e
+                            swdd += we * e.outer_product(e)
+    return sw, swd, swdd
+
+
+@ti.kernel
+def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), fl: ti.types.ndarray(),
+             stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(),
+             coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
+             inv_full: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(),
+             near: ti.types.ndarray(), near_d2: ti.types.ndarray()):
+    """Eq. 12 for every particle the coarse density cannot clear (and every inserted particle,
+    whose removal test needs its nearest neighbour); the others read the coarse density. Wall
+    images make a wall read as liquid continuing (a pool on the floor is not "surface" there).
+    Resets every particle's anisotropy to the identity."""
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
         xi = x[i]
         f = fl[i] & ~TRANSIENT
         r_i = _coarse_at(dim, coarse, xi, dx, res)
         best, best_d2 = -1, 1e30
-        st = ti.Vector([1.0] * dim)
-        R = ti.Matrix.identity(ti.f32, dim)
-        nv = ti.Vector([0.0] * dim)
-        mo = ti.Vector([0.0] * dim)
         if r_i < SKIP_COARSE or (f & INSERTED) != 0:
             near_walls, wall = _near_walls(dim, xi, h, L)
             srho = 0.0
-            sw = 0.0
-            swd = ti.Vector([0.0] * dim)
-            swdd = ti.Matrix.zero(ti.f32, dim, dim)
-            lo, hi = rows_begin(dim, xi, h, dx, res)
-            for ra in range(lo[0], hi[0] + 1):
-                for rb in range(lo[1], hi[1] + 1):
-                    p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
-                    for j in range(p0, p1):
-                        xj = x[j]
-                        mj = m[j]
-                        for mask in ti.static(range(2 ** dim)):
-                            if (near_walls & mask) == mask:
-                                d = _reflect(dim, mask, xj, xi, wall)
-                                r2 = d.norm_sqr()
-                                if r2 < h * h:
-                                    w = 1.0 - r2 * inv_h2                   # W_smooth
-                                    srho += mj * w                          # Eq. 12
-                                    if mj > 0.0:
-                                        sw += w                             # Eq. 17–18
-                                        swd += w * d
-                                        swdd += w * d.outer_product(d)
-                                    if ti.static(mask == 0):
-                                        if r2 < best_d2 and j != i and mj > 0.0:
-                                            best, best_d2 = j, r2
+            if near_walls == 0:  # two copies of the loop: the images cost only where a wall is near
+                srho, best, best_d2 = _density_sum(dim, False, x, m, i, xi, h, near_walls, wall, dx, res, start)
+            else:
+                srho, best, best_d2 = _density_sum(dim, True, x, m, i, xi, h, near_walls, wall, dx, res, start)
             r_i = srho * inv_full
-            if r_i <= alpha_s and lvl[i] == 1 and sw > 0.0:
-                mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
-                C = swdd / sw - mean.outer_product(mean)          # Eq. 18, about x̄_i
-                ev, V = sym_eig(dim, C)                           # Eq. 19
-                s1 = ti.max(ev[0], 1e-20)
-                for a in ti.static(range(dim)):
-                    st[a] = ti.max(ev[a], 0.0) / s1
-                R = V
-                nv = (-mean).normalized(1e-20)                    # outward: away from x̄_i
-                mo = mean
-                f |= SURFACE
-                if st[dim - 1] <= beta_thin:                      # Eq. 20
-                    f |= THIN
-                    ti.atomic_add(stats[0], 1)
         fl[i] = f
         rho[i] = r_i
         near[i] = best
         near_d2[i] = best_d2
-        stretch[i] = st
-        axes[i] = R
-        nrm[i] = nv
-        mean_off[i] = mo
+        stretch[i] = ti.Vector([1.0] * dim)
+        axes[i] = ti.Matrix.identity(ti.f32, dim)
+        nrm[i] = ti.Vector([0.0] * dim)
+        mean_off[i] = ti.Vector([0.0] * dim)
+
+
+@ti.kernel
+def _anisotropy(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+                fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
+                start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
+                alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(),
+                mean_off: ti.types.ndarray(), stats: ti.types.ndarray()):
+    """Where ρ ≤ α_∂Ω (ℓ = 1): the weighted mean and covariance (Eq. 17–18, wall images included),
+    its eigen-decomposition (Eq. 19), the outward normal and the thin flag (Eq. 20)."""
+    stats[0] = 0
+    L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
+    for i in range(n):
+        if rho[i] <= alpha_s and lvl[i] == 1:
+            xi = x[i]
+            near_walls, wall = _near_walls(dim, xi, h, L)
+            sw, swd, swdd = 0.0, ti.Vector([0.0] * dim), ti.Matrix.zero(ti.f32, dim, dim)
+            if near_walls == 0:
+                sw, swd, swdd = _moment_sums(dim, False, x, m, xi, h, near_walls, wall, dx, res, start)
+            else:
+                sw, swd, swdd = _moment_sums(dim, True, x, m, xi, h, near_walls, wall, dx, res, start)
+            if sw > 0.0:
+                mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
+                C = swdd / sw - mean.outer_product(mean)          # Eq. 18, about x̄_i
+                ev, V = sym_eig(dim, C)                           # Eq. 19
+                s1 = ti.max(ev[0], 1e-20)
+                st = ti.Vector([1.0] * dim)
+                for a in ti.static(range(dim)):
+                    st[a] = ti.max(ev[a], 0.0) / s1
+                stretch[i] = st
+                axes[i] = V
+                nrm[i] = (-mean).normalized(1e-20)                # outward: away from x̄_i
+                mean_off[i] = mean
+                f = fl[i] | SURFACE
+                if st[dim - 1] <= beta_thin:                      # Eq. 20
+                    f |= THIN
+                    ti.atomic_add(stats[0], 1)
+                fl[i] = f
 
 
 @ti.kernel
@@ -386,9 +440,10 @@ class Sheets:
         self._ensure(p.capacity)
         g = self.grid
         _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, self.coarse, self.tmp)
-        _analyse(self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start, self.coarse, g.res3,
-                 self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm,
-                 self.mean, self.near, self.near_d2, self.stats)
+        _density(self.dim, p.x, p.m, p.flags, p.stretch, p.axes, p.n, cells.start, self.coarse,
+                 g.res3, self.dx, self.h, 1.0 / self.full, self.rho, self.nrm, self.mean, self.near, self.near_d2)
+        _anisotropy(self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start,
+                    g.res3, self.dx, self.h, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm, self.mean, self.stats)
 
     def n_thin(self) -> int:
         return int(self.stats.to_numpy()[0])
