@@ -13,7 +13,8 @@ from .grid import full_lattice_density
 from .neighbors import CellSort, _exclusive_scan
 from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
 
-SKIP_COARSE = 0.8  # coarse density above which a particle is interior (see _coarse_density)
+SKIP_COARSE = 0.8      # coarse density above which a particle is interior (see _coarse_density)
+LIKELY_SURFACE = 0.65  # below it a particle is almost surely surface: one fused gather (see _density)
 
 
 @ti.kernel
@@ -97,13 +98,20 @@ def _mirrored(dim: ti.template(), mask: ti.template(), d, xj, xi, wall):
 
 
 @ti.func
-def _density_sum(dim: ti.template(), mirror: ti.template(), x: ti.template(), m: ti.template(), i, xi, h,
-                 near_walls, wall, dx, res, start: ti.template()):
-    """Σ_j m_j W_smooth(|x_j − x_i|, h) (Eq. 12), with (static `mirror`) the images of the
-    neighbours across the nearby walls (they lie inside the direct ball: one pass), and the
-    nearest particle j ≠ i with mass."""
+def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), moments: ti.template(),
+            x: ti.template(), m: ti.template(), i, xi, h, near_walls, wall, dx, res, start: ti.template()):
+    """One pass over the neighbours within h: Σ m_j W (Eq. 12); with `moments` Σ W, Σ W d,
+    Σ W d dᵀ over the neighbours with mass, d = x_j − x_i (Eq. 17–18); with `nearest` the closest
+    j ≠ i with mass; with `mirror` the neighbours' images across the nearby walls count too (they
+    lie inside the direct ball, so the same pass finds them). The flags are static: each call site
+    compiles only the work it needs. Weights are branch-free, max(1 − r²/h², 0): a third of the
+    particles a gather visits lie outside the ball in no predictable order, and a mispredicted
+    branch per pair cost more than the arithmetic."""
     inv_h2 = 1.0 / (h * h)
     srho = 0.0
+    sw = 0.0
+    swd = ti.Vector([0.0] * dim)
+    swdd = ti.Matrix.zero(ti.f32, dim, dim)
     best, best_d2 = -1, 1e30
     lo, hi = rows_begin(dim, xi, h, dx, res)
     for ra in range(lo[0], hi[0] + 1):
@@ -111,121 +119,126 @@ def _density_sum(dim: ti.template(), mirror: ti.template(), x: ti.template(), m:
             p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
             for j in range(p0, p1):
                 xj = x[j]
+                mj = m[j]
                 d = xj - xi
                 r2 = d.norm_sqr()
-                mj = m[j]
-                srho += mj * ti.max(1.0 - r2 * inv_h2, 0.0)
-                if r2 < best_d2 and j != i and mj > 0.0:
-                    best, best_d2 = j, r2
-                if ti.static(mirror):
-                    for mask in ti.static(range(1, 2 ** dim)):
-                        if (near_walls & mask) == mask:
-                            q2 = _mirrored(dim, mask, d, xj, xi, wall).norm_sqr()
-                            srho += mj * ti.max(1.0 - q2 * inv_h2, 0.0)
-    return srho, best, best_d2
-
-
-@ti.func
-def _moment_sums(dim: ti.template(), mirror: ti.template(), x: ti.template(), m: ti.template(), xi, h,
-                 near_walls, wall, dx, res, start: ti.template()):
-    """Σ w, Σ w d, Σ w d dᵀ over the neighbours with mass (and with `mirror` their wall images),
-    d = x_j − x_i, w = W_smooth (Eq. 17–18)."""
-    inv_h2 = 1.0 / (h * h)
-    sw = 0.0
-    swd = ti.Vector([0.0] * dim)
-    swdd = ti.Matrix.zero(ti.f32, dim, dim)
-    lo, hi = rows_begin(dim, xi, h, dx, res)
-    for ra in range(lo[0], hi[0] + 1):
-        for rb in range(lo[1], hi[1] + 1):
-            p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
-            for j in range(p0, p1):
-                xj = x[j]
-                d = xj - xi
-                w = ti.select(m[j] > 0.0, ti.max(1.0 - d.norm_sqr() * inv_h2, 0.0), 0.0)
-                sw += w
-                swd += w * d
-                swdd += w * d.outer_product(d)
+                w = ti.max(1.0 - r2 * inv_h2, 0.0)
+                srho += mj * w
+                if ti.static(moments):
+                    wc = ti.select(mj > 0.0, w, 0.0)
+                    sw += wc
+                    swd += wc * d
+                    swdd += wc * d.outer_product(d)
+                if ti.static(nearest):
+                    if r2 < best_d2 and j != i and mj > 0.0:
+                        best, best_d2 = j, r2
                 if ti.static(mirror):
                     for mask in ti.static(range(1, 2 ** dim)):
                         if (near_walls & mask) == mask:
                             e = _mirrored(dim, mask, d, xj, xi, wall)
-                            we = ti.select(m[j] > 0.0, ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0), 0.0)
-                            sw += we
-                            swd += we * e
-                            swdd += we * e.outer_product(e)
-    return sw, swd, swdd
+                            we = ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0)
+                            srho += mj * we
+                            if ti.static(moments):
+                                wce = ti.select(mj > 0.0, we, 0.0)
+                                sw += wce
+                                swd += wce * e
+                                swdd += wce * e.outer_product(e)
+    return srho, sw, swd, swdd, best, best_d2
+
+
+@ti.func
+def _gather_walls(dim: ti.template(), nearest: ti.template(), moments: ti.template(), x: ti.template(),
+                  m: ti.template(), i, xi, h, L, dx, res, start: ti.template()):
+    """`_gather` with the wall images compiled into a second copy of the loop, taken only where a
+    wall is within h (most particles have none)."""
+    near_walls, wall = _near_walls(dim, xi, h, L)
+    srho, sw, swd, swdd = 0.0, 0.0, ti.Vector([0.0] * dim), ti.Matrix.zero(ti.f32, dim, dim)
+    best, best_d2 = -1, 1e30
+    if near_walls == 0:
+        srho, sw, swd, swdd, best, best_d2 = _gather(dim, False, nearest, moments, x, m, i, xi, h, near_walls,
+                                                     wall, dx, res, start)
+    else:
+        srho, sw, swd, swdd, best, best_d2 = _gather(dim, True, nearest, moments, x, m, i, xi, h, near_walls,
+                                                     wall, dx, res, start)
+    return srho, sw, swd, swdd, best, best_d2
+
+
+@ti.func
+def _shape(dim: ti.template(), i, sw, swd, swdd, beta_thin, fl: ti.template(), stretch: ti.template(),
+           axes: ti.template(), nrm: ti.template(), mean_off: ti.template(), stats: ti.template()):
+    """Eq. 17–20 from the sums: mean offset, covariance about the mean, its eigen-decomposition,
+    the outward normal, the SURFACE and THIN flags."""
+    mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
+    C = swdd / sw - mean.outer_product(mean)          # Eq. 18, about x̄_i
+    ev, V = sym_eig(dim, C)                           # Eq. 19
+    s1 = ti.max(ev[0], 1e-20)
+    st = ti.Vector([1.0] * dim)
+    for a in ti.static(range(dim)):
+        st[a] = ti.max(ev[a], 0.0) / s1
+    stretch[i] = st
+    axes[i] = V
+    nrm[i] = (-mean).normalized(1e-20)                # outward: away from x̄_i
+    mean_off[i] = mean
+    f = fl[i] | SURFACE
+    if st[dim - 1] <= beta_thin:                      # Eq. 20
+        f |= THIN
+        ti.atomic_add(stats[0], 1)
+    fl[i] = f
 
 
 @ti.kernel
-def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), fl: ti.types.ndarray(),
-             stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(),
-             coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
-             inv_full: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(),
-             near: ti.types.ndarray(), near_d2: ti.types.ndarray()):
-    """Eq. 12 for every particle the coarse density cannot clear (and every inserted particle,
-    whose removal test needs its nearest neighbour); the others read the coarse density. Wall
-    images make a wall read as liquid continuing (a pool on the floor is not "surface" there).
-    Resets every particle's anisotropy to the identity."""
+def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+             fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
+             start: ti.types.ndarray(), coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
+             inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
+             nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(), near: ti.types.ndarray(),
+             near_d2: ti.types.ndarray(), stats: ti.types.ndarray()):
+    """Eq. 12 for every particle the coarse density cannot clear (≥ SKIP_COARSE: interior, it
+    keeps the coarse value and identity anisotropy) and every inserted particle (its removal test
+    needs the nearest neighbour). Where the coarse density is below LIKELY_SURFACE the particle is
+    almost surely surface (93 % on a crown frame), so the same pass takes the Eq. 17–18 sums and
+    finishes its anisotropy; `_anisotropy` does the few others that turn out to be surface."""
+    stats[0] = 0
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
         xi = x[i]
         f = fl[i] & ~TRANSIENT
+        fl[i] = f
         r_i = _coarse_at(dim, coarse, xi, dx, res)
         best, best_d2 = -1, 1e30
-        if r_i < SKIP_COARSE or (f & INSERTED) != 0:
-            near_walls, wall = _near_walls(dim, xi, h, L)
-            srho = 0.0
-            if near_walls == 0:  # two copies of the loop: the images cost only where a wall is near
-                srho, best, best_d2 = _density_sum(dim, False, x, m, i, xi, h, near_walls, wall, dx, res, start)
-            else:
-                srho, best, best_d2 = _density_sum(dim, True, x, m, i, xi, h, near_walls, wall, dx, res, start)
-            r_i = srho * inv_full
-        fl[i] = f
-        rho[i] = r_i
-        near[i] = best
-        near_d2[i] = best_d2
         stretch[i] = ti.Vector([1.0] * dim)
         axes[i] = ti.Matrix.identity(ti.f32, dim)
         nrm[i] = ti.Vector([0.0] * dim)
         mean_off[i] = ti.Vector([0.0] * dim)
+        if (f & INSERTED) != 0:
+            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, True, False, x, m, i, xi, h, L, dx, res, start)
+            r_i = srho * inv_full
+        elif r_i < LIKELY_SURFACE and lvl[i] == 1:
+            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, xi, h, L, dx, res, start)
+            r_i = srho * inv_full
+            if r_i <= alpha_s and sw > 0.0:
+                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, mean_off, stats)
+        elif r_i < SKIP_COARSE:
+            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, False, x, m, i, xi, h, L, dx, res, start)
+            r_i = srho * inv_full
+        rho[i] = r_i
+        near[i] = best
+        near_d2[i] = best_d2
 
 
 @ti.kernel
 def _anisotropy(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
                 fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
-                start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
-                alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(),
-                mean_off: ti.types.ndarray(), stats: ti.types.ndarray()):
-    """Where ρ ≤ α_∂Ω (ℓ = 1): the weighted mean and covariance (Eq. 17–18, wall images included),
-    its eigen-decomposition (Eq. 19), the outward normal and the thin flag (Eq. 20)."""
-    stats[0] = 0
+                start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32, alpha_s: ti.f32,
+                beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(),
+                stats: ti.types.ndarray()):
+    """Eq. 17–20 for the surface particles (ρ ≤ α_∂Ω, ℓ = 1) `_density` left without them."""
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
-        if rho[i] <= alpha_s and lvl[i] == 1:
-            xi = x[i]
-            near_walls, wall = _near_walls(dim, xi, h, L)
-            sw, swd, swdd = 0.0, ti.Vector([0.0] * dim), ti.Matrix.zero(ti.f32, dim, dim)
-            if near_walls == 0:
-                sw, swd, swdd = _moment_sums(dim, False, x, m, xi, h, near_walls, wall, dx, res, start)
-            else:
-                sw, swd, swdd = _moment_sums(dim, True, x, m, xi, h, near_walls, wall, dx, res, start)
+        if rho[i] <= alpha_s and lvl[i] == 1 and (fl[i] & SURFACE) == 0:
+            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, x[i], h, L, dx, res, start)
             if sw > 0.0:
-                mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
-                C = swdd / sw - mean.outer_product(mean)          # Eq. 18, about x̄_i
-                ev, V = sym_eig(dim, C)                           # Eq. 19
-                s1 = ti.max(ev[0], 1e-20)
-                st = ti.Vector([1.0] * dim)
-                for a in ti.static(range(dim)):
-                    st[a] = ti.max(ev[a], 0.0) / s1
-                stretch[i] = st
-                axes[i] = V
-                nrm[i] = (-mean).normalized(1e-20)                # outward: away from x̄_i
-                mean_off[i] = mean
-                f = fl[i] | SURFACE
-                if st[dim - 1] <= beta_thin:                      # Eq. 20
-                    f |= THIN
-                    ti.atomic_add(stats[0], 1)
-                fl[i] = f
+                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, mean_off, stats)
 
 
 @ti.kernel
@@ -440,10 +453,11 @@ class Sheets:
         self._ensure(p.capacity)
         g = self.grid
         _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, self.coarse, self.tmp)
-        _density(self.dim, p.x, p.m, p.flags, p.stretch, p.axes, p.n, cells.start, self.coarse,
-                 g.res3, self.dx, self.h, 1.0 / self.full, self.rho, self.nrm, self.mean, self.near, self.near_d2)
-        _anisotropy(self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start,
-                    g.res3, self.dx, self.h, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm, self.mean, self.stats)
+        args = (self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start)
+        _density(*args, self.coarse, g.res3, self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface,
+                 self.beta_thin, self.rho, self.nrm, self.mean, self.near, self.near_d2, self.stats)
+        _anisotropy(*args, g.res3, self.dx, self.h, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm,
+                    self.mean, self.stats)
 
     def n_thin(self) -> int:
         return int(self.stats.to_numpy()[0])
