@@ -17,33 +17,37 @@ SKIP_COARSE = 0.8      # coarse density above which a particle is interior (see 
 LIKELY_SURFACE = 0.65  # below it a particle is almost surely surface: one fused gather (see _density)
 
 
+@ti.func
+def _blur(dim: ti.template(), ax: ti.template(), src: ti.template(), dst: ti.template(), res, nc, scale):
+    """One axis of the separable 5-tap kernel (1 − (o/2.5)²), cells mirrored at the walls."""
+    for c in range(nc):
+        I = unlin(dim, c, res)
+        s = 0.0
+        for o in ti.static(range(-2, 3)):
+            J = I
+            J[ax] += o
+            if J[ax] < 0:
+                J[ax] = -1 - J[ax]
+            elif J[ax] >= res[ax]:
+                J[ax] = 2 * res[ax] - 1 - J[ax]
+            s += (1.0 - (o / 2.5) ** 2) * ti.cast(src[lin(dim, J, res)], ti.f32)
+        dst[c] = s * scale
+
+
 @ti.kernel
 def _coarse_density(dim: ti.template(), count: ti.types.ndarray(), res: ivec3, nc: ti.i32, inv_full: ti.f32,
-                    coarse: ti.types.ndarray(), tmp: ti.types.ndarray()):
+                    a: ti.types.ndarray(), b: ti.types.ndarray()):
     """A cheap cell-level stand-in for Eq. 12: particle counts convolved with a separable
-    5-tap kernel (1 − (o/2.5)²), cells mirrored at the domain walls, normalised so a full lattice
-    reads 1. Particles whose cell reads ≥ SKIP_COARSE are interior (ρ > α_∂Ω, checked by a test
-    on splash frames), so their exact gather is skipped: the cost of the stage then follows the
-    surface, not the volume."""
-    for c in range(nc):
-        coarse[c] = ti.cast(count[c], ti.f32)
-    for ax in ti.static(range(dim)):
-        for c in range(nc):
-            tmp[c] = coarse[c]
-        for c in range(nc):
-            I = unlin(dim, c, res)
-            s = 0.0
-            for o in ti.static(range(-2, 3)):
-                J = I
-                J[ax] += o
-                if J[ax] < 0:
-                    J[ax] = -1 - J[ax]
-                elif J[ax] >= res[ax]:
-                    J[ax] = 2 * res[ax] - 1 - J[ax]
-                s += (1.0 - (o / 2.5) ** 2) * tmp[lin(dim, J, res)]
-            coarse[c] = s
-    for c in range(nc):
-        coarse[c] *= inv_full
+    5-tap kernel, cells mirrored at the domain walls, normalised so a full lattice reads 1 (the
+    result in `a` in 3D, in `b` in 2D). Particles whose cell reads ≥ SKIP_COARSE are interior (ρ > α_∂Ω,
+    checked by a test on splash frames), so their exact gather is skipped: the cost of the stage
+    then follows the surface, not the volume."""
+    _blur(dim, 0, count, a, res, nc, 1.0)
+    if ti.static(dim == 2):
+        _blur(dim, 1, a, b, res, nc, inv_full)
+    else:
+        _blur(dim, 1, a, b, res, nc, 1.0)
+        _blur(dim, 2, b, a, res, nc, inv_full)
 
 
 @ti.func
@@ -165,7 +169,7 @@ def _gather_walls(dim: ti.template(), nearest: ti.template(), moments: ti.templa
 
 @ti.func
 def _shape(dim: ti.template(), i, sw, swd, swdd, beta_thin, fl: ti.template(), stretch: ti.template(),
-           axes: ti.template(), nrm: ti.template(), mean_off: ti.template(), stats: ti.template()):
+           axes: ti.template(), nrm: ti.template(), stats: ti.template()):
     """Eq. 17–20 from the sums: mean offset, covariance about the mean, its eigen-decomposition,
     the outward normal, the SURFACE and THIN flags."""
     mean = swd / sw                                   # x̄_i − x_i (Eq. 17)
@@ -178,7 +182,6 @@ def _shape(dim: ti.template(), i, sw, swd, swdd, beta_thin, fl: ti.template(), s
     stretch[i] = st
     axes[i] = V
     nrm[i] = (-mean).normalized(1e-20)                # outward: away from x̄_i
-    mean_off[i] = mean
     f = fl[i] | SURFACE
     if st[dim - 1] <= beta_thin:                      # Eq. 20
         f |= THIN
@@ -191,7 +194,7 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
              fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
              start: ti.types.ndarray(), coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
              inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
-             nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(), near: ti.types.ndarray(),
+             nrm: ti.types.ndarray(), near: ti.types.ndarray(),
              near_d2: ti.types.ndarray(), stats: ti.types.ndarray()):
     """Eq. 12 for every particle the coarse density cannot clear (≥ SKIP_COARSE: interior, it
     keeps the coarse value and identity anisotropy) and every inserted particle (its removal test
@@ -203,13 +206,12 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
     for i in range(n):
         xi = x[i]
         f = fl[i] & ~TRANSIENT
-        fl[i] = f
+        if f != fl[i]:  # it was surface: back to identity (the sort carries stretch and axes)
+            fl[i] = f
+            stretch[i] = ti.Vector([1.0] * dim)
+            axes[i] = ti.Matrix.identity(ti.f32, dim)
         r_i = _coarse_at(dim, coarse, xi, dx, res)
         best, best_d2 = -1, 1e30
-        stretch[i] = ti.Vector([1.0] * dim)
-        axes[i] = ti.Matrix.identity(ti.f32, dim)
-        nrm[i] = ti.Vector([0.0] * dim)
-        mean_off[i] = ti.Vector([0.0] * dim)
         if (f & INSERTED) != 0:
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, True, False, x, m, i, xi, h, L, dx, res, start)
             r_i = srho * inv_full
@@ -217,7 +219,7 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, xi, h, L, dx, res, start)
             r_i = srho * inv_full
             if r_i <= alpha_s and sw > 0.0:
-                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, mean_off, stats)
+                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
         elif r_i < SKIP_COARSE:
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, False, x, m, i, xi, h, L, dx, res, start)
             r_i = srho * inv_full
@@ -230,15 +232,14 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
 def _anisotropy(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
                 fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
                 start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32, alpha_s: ti.f32,
-                beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(), mean_off: ti.types.ndarray(),
-                stats: ti.types.ndarray()):
+                beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(), stats: ti.types.ndarray()):
     """Eq. 17–20 for the surface particles (ρ ≤ α_∂Ω, ℓ = 1) `_density` left without them."""
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
         if rho[i] <= alpha_s and lvl[i] == 1 and (fl[i] & SURFACE) == 0:
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, x[i], h, L, dx, res, start)
             if sw > 0.0:
-                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, mean_off, stats)
+                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
 
 
 @ti.kernel
@@ -438,8 +439,7 @@ class Sheets:
             self.cap = cap
             d = self.dim
             self.rho = ti.ndarray(ti.f32, cap)             # Eq. 12 density (1 = full lattice)
-            self.nrm = ti.Vector.ndarray(d, ti.f32, cap)   # outward unit normal at the surface, else 0
-            self.mean = ti.Vector.ndarray(d, ti.f32, cap)  # x̄_i − x_i at the surface (m), else 0
+            self.nrm = ti.Vector.ndarray(d, ti.f32, cap)   # outward unit normal; valid where SURFACE is set
             self.near = ti.ndarray(ti.i32, cap)            # nearest real neighbour (−1: none gathered)
             self.near_d2 = ti.ndarray(ti.f32, cap)         # its squared distance (m²)
             self.mark = ti.ndarray(ti.i32, cap)
@@ -452,12 +452,13 @@ class Sheets:
         """Eq. 12 density and Eq. 17–20 anisotropy and thin flags for every particle."""
         self._ensure(p.capacity)
         g = self.grid
-        _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, self.coarse, self.tmp)
+        a, b = (self.coarse, self.tmp) if self.dim == 3 else (self.tmp, self.coarse)  # the result in coarse
+        _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, a, b)
         args = (self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start)
         _density(*args, self.coarse, g.res3, self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface,
-                 self.beta_thin, self.rho, self.nrm, self.mean, self.near, self.near_d2, self.stats)
+                 self.beta_thin, self.rho, self.nrm, self.near, self.near_d2, self.stats)
         _anisotropy(*args, g.res3, self.dx, self.h, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm,
-                    self.mean, self.stats)
+                    self.stats)
 
     def n_thin(self) -> int:
         return int(self.stats.to_numpy()[0])
