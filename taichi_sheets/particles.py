@@ -74,6 +74,7 @@ class Particles:
         self.dim = dim
         self.n = 0
         self.capacity = 0
+        self.level_max = 1  # largest level ever added (kernels for unit particles only where it is 1)
         self._alloc(max(16, capacity))
         self._stats = ti.ndarray(ti.f32, 2)
 
@@ -115,6 +116,7 @@ class Particles:
             np.broadcast_to(np.asarray(stretch, np.float32), (k, self.dim))
         axes = np.broadcast_to(np.eye(self.dim, dtype=np.float32), (k, self.dim, self.dim)) if axes is None else \
             np.broadcast_to(np.asarray(axes, np.float32), (k, self.dim, self.dim))
+        self.level_max = max(self.level_max, int(level.max()))
         self.reserve(self.n + k)
         st = self._make(k)
         for name, arr in zip(ATTRS, (x, v, m, level, flags, stretch, axes)):
@@ -133,6 +135,7 @@ class Particles:
 
     def load(self, d: dict[str, np.ndarray]):
         self.n = 0
+        self.level_max = 1
         if len(d["x"]) > self.capacity:
             self.capacity = 0
             self._alloc(len(d["x"]))

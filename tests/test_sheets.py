@@ -99,6 +99,51 @@ def _gap_sheet(sign):
     return x, v, c
 
 
+def _corrected(x, level_max=1):
+    """One position correction at the largest relaxation step (dt·k = 0.1) on analysed particles:
+    the displacements, and the analysed state before the move."""
+    from taichi_sheets.correction import Correction
+    p, cells, sh = analysed(x)
+    before = p.numpy()
+    nrm = sh.nrm.to_numpy()[: p.n]
+    p.level_max = level_max  # > 1 takes the general (per-pair tested) spring loop
+    c = Correction(3, sh.grid, CorrectionParams())
+    c.apply(p, cells, sh, 0.1 / CorrectionParams().stiffness)
+    return c.dxc.to_numpy()[: p.n], before, nrm
+
+
+def test_correction_spreads_a_clump_adds_no_volume_and_keeps_a_sheet_flat():
+    rng = np.random.default_rng(4)
+    # a block resting on the floor, jittered, with one pair pushed to 0.4·d0 apart
+    x = lattice(10, D0, [12 * DX, 0, 12 * DX])
+    x[:, 1] += 4.5 * D0 + 0.5 * D0
+    x += rng.uniform(-0.15 * D0, 0.15 * D0, x.shape)
+    a, b = 455, 456  # neighbours along z in the block's middle
+    mid = 0.5 * (x[a] + x[b])
+    x[a], x[b] = mid - [0, 0, 0.2 * D0], mid + [0, 0, 0.2 * D0]
+    dxc, before, nrm = _corrected(x)
+    xs = before["x"]
+    ia = int(np.argmin(np.linalg.norm(xs - x[a], axis=1)))
+    ib = int(np.argmin(np.linalg.norm(xs - x[b], axis=1)))
+    assert np.linalg.norm((xs[ib] + dxc[ib]) - (xs[ia] + dxc[ia])) > 0.45 * D0   # pushed apart
+    assert np.abs(dxc).max() <= D0 + 1e-9                                         # capped at r
+    surf = (before["flags"] & SURFACE) != 0
+    assert surf.sum() > 100
+    out = np.einsum("ij,ij->i", dxc[surf], nrm[surf])
+    assert out.max() <= 1e-5 * np.abs(dxc).max(), out.max()                        # nothing moves outward
+    # the unit-level fast loop and the general loop give the same springs
+    dxc2, _, _ = _corrected(x, level_max=2)
+    assert np.allclose(dxc, dxc2, atol=1e-6 * D0)
+    # a thin sheet, jittered in its plane, is smoothed in the plane and not pushed apart
+    y = plane(21, D0, np.full(3, 12 * DX))
+    y += rng.uniform(-0.3 * D0, 0.3 * D0, y.shape) * [1, 0.1, 1]
+    dxs, bs, _ = _corrected(y)
+    thin = (bs["flags"] & THIN) != 0
+    assert thin.sum() > 200 and np.abs(dxs[thin]).max() > 1e-3 * D0
+    normal = bs["axes"][thin][:, :, 2]
+    assert np.abs(np.einsum("ij,ij->i", dxs[thin], normal)).max() < 1e-4 * np.abs(dxs[thin]).max()
+
+
 def test_insertion_fills_a_separating_gap_and_never_an_approaching_one():
     x, v, c = _gap_sheet(+1)
     p, cells, sh = analysed(x, v)
