@@ -107,7 +107,9 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
     """One pass over the neighbours within h: Σ m_j W (Eq. 12); with `moments` Σ W, Σ W d,
     Σ W d dᵀ over the neighbours with mass, d = x_j − x_i (Eq. 17–18); with `nearest` the closest
     j ≠ i with mass; with `mirror` the neighbours' images across the nearby walls count too (they
-    lie inside the direct ball, so the same pass finds them). The flags are static: each call site
+    lie inside the direct ball, so the same pass finds them): 1 for one wall (one image, no
+    branch), 2 for an edge or a corner (the images across each set of walls). The flags are
+    static: each call site
     compiles only the work it needs. Weights are branch-free, max(1 − r²/h², 0): a third of the
     particles a gather visits lie outside the ball in no predictable order, and a mispredicted
     branch per pair cost more than the arithmetic."""
@@ -117,6 +119,7 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
     swd = ti.Vector([0.0] * dim)
     swdd = ti.Matrix.zero(ti.f32, dim, dim)
     best, best_d2 = -1, 1e30
+    u = ti.Vector([ti.cast((near_walls >> a) & 1, ti.f32) for a in ti.static(range(dim))])
     lo, hi = rows_begin(dim, xi, h, dx, res)
     for ra in range(lo[0], hi[0] + 1):
         for rb in range(lo[1], hi[1] + 1):
@@ -136,7 +139,16 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
                 if ti.static(nearest):
                     if r2 < best_d2 and j != i and mj > 0.0:
                         best, best_d2 = j, r2
-                if ti.static(mirror):
+                if ti.static(mirror == 1):  # one wall: its image, branch-free (u: its axis)
+                    e = d + u * (2.0 * wall - xj - xi - d)
+                    we = ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0)
+                    srho += mj * we
+                    if ti.static(moments):
+                        wce = ti.select(mj > 0.0, we, 0.0)
+                        sw += wce
+                        swd += wce * e
+                        swdd += wce * e.outer_product(e)
+                if ti.static(mirror == 2):  # an edge or a corner: every wall set's image
                     for mask in ti.static(range(1, 2 ** dim)):
                         if (near_walls & mask) == mask:
                             e = _mirrored(dim, mask, d, xj, xi, wall)
@@ -153,16 +165,19 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
 @ti.func
 def _gather_walls(dim: ti.template(), nearest: ti.template(), moments: ti.template(), x: ti.template(),
                   m: ti.template(), i, xi, h, L, dx, res, start: ti.template()):
-    """`_gather` with the wall images compiled into a second copy of the loop, taken only where a
-    wall is within h (most particles have none)."""
+    """`_gather` with the wall images compiled into separate copies of the loop: none (most
+    particles), one wall (a film on the floor), or an edge or corner."""
     near_walls, wall = _near_walls(dim, xi, h, L)
     srho, sw, swd, swdd = 0.0, 0.0, ti.Vector([0.0] * dim), ti.Matrix.zero(ti.f32, dim, dim)
     best, best_d2 = -1, 1e30
     if near_walls == 0:
-        srho, sw, swd, swdd, best, best_d2 = _gather(dim, False, nearest, moments, x, m, i, xi, h, near_walls,
+        srho, sw, swd, swdd, best, best_d2 = _gather(dim, 0, nearest, moments, x, m, i, xi, h, near_walls,
+                                                     wall, dx, res, start)
+    elif (near_walls & (near_walls - 1)) == 0:
+        srho, sw, swd, swdd, best, best_d2 = _gather(dim, 1, nearest, moments, x, m, i, xi, h, near_walls,
                                                      wall, dx, res, start)
     else:
-        srho, sw, swd, swdd, best, best_d2 = _gather(dim, True, nearest, moments, x, m, i, xi, h, near_walls,
+        srho, sw, swd, swdd, best, best_d2 = _gather(dim, 2, nearest, moments, x, m, i, xi, h, near_walls,
                                                      wall, dx, res, start)
     return srho, sw, swd, swdd, best, best_d2
 
