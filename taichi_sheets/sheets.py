@@ -313,6 +313,7 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
             go = ccount[i] > 0  # the counting pass found some
         if go:
             xi, vi = x[i], v[i]
+            last = i  # the last blocker found (i never blocks: its pairs are ≥ 2·β_min·d0 long)
             lo, hi = rows_begin(dim, xi, dmax, dx, res)
             for ra in range(lo[0], hi[0] + 1):
                 for rb in range(lo[1], hi[1] + 1):
@@ -321,16 +322,19 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                         d = x[j] - xi
                         r2 = d.norm_sqr()
                         # below 2·β_min·d0 the midpoint lies within β_min·d0 of x_i itself, so
-                        # Eq. 23 fails: skip those pairs before the costly midpoint query
-                        ok = r2 > 4.0 * dmin * dmin and r2 < dmax * dmax and j != i
-                        if ok:
-                            ok = _eligible(fl, m, lvl, j, min_mass) and d.dot(v[j] - vi) > 0.0
-                        if ok and (fl[j] & THIN) != 0 and j < i:
-                            ok = False  # counted from j's side
+                        # Eq. 23 fails: those pairs are out before the costly midpoint query. The
+                        # tests are evaluated without branches (a pair passes one in 3 or fewer, in
+                        # no predictable order), then one branch for the rare pair that passes all
+                        fj = fl[j]
+                        ok = (r2 > 4.0 * dmin * dmin) & (r2 < dmax * dmax) & (j != i) & ((fj & DEAD) == 0) & \
+                            (lvl[j] == 1) & (m[j] >= min_mass) & (d.dot(v[j] - vi) > 0.0) & \
+                            (((fj & THIN) == 0) | (j > i))  # two thin ones: counted from the lower index
                         if ok:
                             mid = xi + 0.5 * d
                             if solid[_cell_of(dim, mid, dx, res)] != 0:
                                 ok = False
+                            elif (x[last] - mid).norm_sqr() < dmin * dmin and m[last] > 0.0:
+                                ok = False  # the previous midpoint's blocker blocks this one too
                             else:  # Eq. 23: no particle within β_min·d0 of the midpoint
                                 lo2, hi2 = rows_begin(dim, mid, dmin, dx, res)
                                 for sa in range(lo2[0], hi2[0] + 1):
@@ -339,6 +343,7 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                                         for q in range(q0, q1):
                                             if m[q] > 0.0 and (x[q] - mid).norm_sqr() < dmin * dmin:
                                                 ok = False
+                                                last = q
                                                 break
                                         if not ok:
                                             break
