@@ -15,6 +15,7 @@ from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
 
 SKIP_COARSE = 0.8      # coarse density above which a particle is interior (see _coarse_density)
 LIKELY_SURFACE = 0.65  # below it a particle is almost surely surface: one fused gather (see _density)
+BRUTE_CANDIDATES = 1024  # up to this many insertion candidates, thinning skips their sort (see _thin_round)
 
 
 @ti.func
@@ -362,31 +363,47 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
             ccount[i] = k
 
 
+@ti.func
+def _before(cprio: ti.template(), cpi: ti.template(), cpj: ti.template(), e, c):
+    """Candidate e comes before c: lower density, ties broken by the parent pair (not by the
+    position in the array, so the order of the candidates does not change the outcome)."""
+    return cprio[e] < cprio[c] or (cprio[e] == cprio[c] and (cpi[e] < cpi[c] or (cpi[e] == cpi[c] and
+                                                                                   cpj[e] < cpj[c])))
+
+
 @ti.kernel
-def _thin_round(dim: ti.template(), cx: ti.types.ndarray(), cprio: ti.types.ndarray(), nc: ti.i32,
-                start: ti.types.ndarray(), res: ivec3, dx: ti.f32, r: ti.f32, state: ti.types.ndarray(),
-                state2: ti.types.ndarray()) -> ti.i32:
+def _thin_round(dim: ti.template(), brute: ti.template(), cx: ti.types.ndarray(), cprio: ti.types.ndarray(),
+                cpi: ti.types.ndarray(), cpj: ti.types.ndarray(), nc: ti.i32, start: ti.types.ndarray(), res: ivec3,
+                dx: ti.f32, r: ti.f32, state: ti.types.ndarray(), state2: ti.types.ndarray()) -> ti.i32:
     """One round of the Poisson-disk thinning (Eq. 21–22) as a parallel maximal independent set:
-    an undecided candidate is accepted when it has the lowest (density, index) of the undecided
+    an undecided candidate is accepted when it comes first (`_before`) among the undecided
     candidates within r and no accepted one is within r; candidates within r of an accepted one
     are rejected. Like the serial greedy walk it keeps accepted points ≥ r apart, leaves no
-    rejected point without an accepted one within r, and prefers the lowest densities."""
+    rejected point without an accepted one within r, and prefers the lowest densities. With
+    `brute` (few candidates) each tests all others instead of a sorted neighbourhood."""
     for c in range(nc):
         s = state[c]
         if s == 0:
             xc = cx[c]
             lowest = True
             near_acc = False
-            lo, hi = rows_begin(dim, xc, r, dx, res)
-            for ra in range(lo[0], hi[0] + 1):
-                for rb in range(lo[1], hi[1] + 1):
-                    p0, p1 = row_span(dim, ra, rb, xc, r, dx, res, start)
-                    for e in range(p0, p1):
-                        if e != c and (cx[e] - xc).norm_sqr() < r * r:
-                            if state[e] == 1:
-                                near_acc = True
-                            elif state[e] == 0:
-                                if cprio[e] < cprio[c] or (cprio[e] == cprio[c] and e < c):
+            if ti.static(brute):
+                for e in range(nc):
+                    if e != c and (cx[e] - xc).norm_sqr() < r * r:
+                        if state[e] == 1:
+                            near_acc = True
+                        elif state[e] == 0 and _before(cprio, cpi, cpj, e, c):
+                            lowest = False
+            else:
+                lo, hi = rows_begin(dim, xc, r, dx, res)
+                for ra in range(lo[0], hi[0] + 1):
+                    for rb in range(lo[1], hi[1] + 1):
+                        p0, p1 = row_span(dim, ra, rb, xc, r, dx, res, start)
+                        for e in range(p0, p1):
+                            if e != c and (cx[e] - xc).norm_sqr() < r * r:
+                                if state[e] == 1:
+                                    near_acc = True
+                                elif state[e] == 0 and _before(cprio, cpi, cpj, e, c):
                                     lowest = False
             if near_acc:
                 s = 2
@@ -512,11 +529,14 @@ class Sheets:
         c.reserve(nc)
         _candidates(d, True, *common, c.x, c.v, c.m, c.level, c.flags)
         c.n = nc
-        self.csort.sort(c, drop=False)
+        brute = nc <= BRUTE_CANDIDATES
+        if not brute:
+            self.csort.sort(c, drop=False)
         self._ensure_cand(c.capacity)
         r = prm.poisson_radius * self.d0
         for _ in range(64):  # rounds, not candidates: each round accepts every local minimum
-            if _thin_round(d, c.x, c.m, nc, self.csort.start, g.res3, self.dx, r, self.cstate, self.cstate2) == 0:
+            if _thin_round(d, brute, c.x, c.m, c.level, c.flags, nc, self.csort.start, g.res3, self.dx, r,
+                           self.cstate, self.cstate2) == 0:
                 break
         _accept_count(c.level, c.flags, nc, self.cstate, self.cacc, self.kpar, p.n)
         _exclusive_scan(self.cacc, self.caoff, self.cbsum, nc)

@@ -160,6 +160,20 @@ def test_insertion_fills_a_separating_gap_and_never_an_approaching_one():
     dist, _ = cKDTree(new).query(new, k=2)
     assert dist[:, 1].min() >= 0.8 * D0 - 1e-7             # Poisson-disk (Eq. 21–22)
     assert abs(p.total_mass() - m0) < 1e-5 * m0           # 1/3 splits conserve mass
+    # the thinning without the candidates' sort (few candidates) accepts the same ones
+    import taichi_sheets.sheets as sheets_mod
+    p, cells, sh = analysed(x, v)
+    accepted = {}
+    for limit in (0, 10 ** 9):
+        old, sheets_mod.BRUTE_CANDIDATES = sheets_mod.BRUTE_CANDIDATES, limit
+        try:
+            assert sh.select(p, cells) == k
+        finally:
+            sheets_mod.BRUTE_CANDIDATES = old
+        c_ = sh.cand
+        acc = sh.cacc.to_numpy()[: c_.n].astype(bool)
+        accepted[limit] = set(zip(c_.level.to_numpy()[: c_.n][acc], c_.flags.to_numpy()[: c_.n][acc]))
+    assert accepted[0] == accepted[10 ** 9] and len(accepted[0]) == k
     x, v, c = _gap_sheet(-1)
     p, cells, sh = analysed(x, v)
     assert sh.select(p, cells) == 0                       # approaching: nothing inserted
