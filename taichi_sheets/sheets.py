@@ -19,20 +19,32 @@ BRUTE_CANDIDATES = 1024  # up to this many insertion candidates, thinning skips 
 
 
 @ti.func
-def _blur(dim: ti.template(), ax: ti.template(), src: ti.template(), dst: ti.template(), res, nc, scale):
-    """One axis of the separable 5-tap kernel (1 − (o/2.5)²), cells mirrored at the walls."""
-    for c in range(nc):
-        I = unlin(dim, c, res)
-        s = 0.0
-        for o in ti.static(range(-2, 3)):
-            J = I
-            J[ax] += o
-            if J[ax] < 0:
-                J[ax] = -1 - J[ax]
-            elif J[ax] >= res[ax]:
-                J[ax] = 2 * res[ax] - 1 - J[ax]
-            s += (1.0 - (o / 2.5) ** 2) * ti.cast(src[lin(dim, J, res)], ti.f32)
-        dst[c] = s * scale
+def _blur(dim: ti.template(), ax: ti.template(), src: ti.template(), dst: ti.template(), res, scale):
+    """One axis of the separable 5-tap kernel (1 − (o/2.5)²), cells mirrored at the walls. Nested
+    loops over the last axis, then the others (no division per cell: unlin's cost more than the taps)."""
+    stride = 1
+    for a in ti.static(range(ax)):
+        stride *= res[a]
+    n = res[ax]
+    nx = res[0]
+    ny = res[1] if ti.static(dim == 3) else 1
+    for kz in range(res[dim - 1]):
+        for ky in range(ny):
+            row = (kz * ny + ky) * nx if ti.static(dim == 3) else kz * nx
+            for kx in range(nx):
+                c = row + kx
+                k = kx
+                if ti.static(ax == dim - 1):
+                    k = kz
+                elif ti.static(ax == 1):
+                    k = ky
+                s = 0.0
+                for o in ti.static(range(-2, 3)):
+                    q = k + o
+                    q = ti.select(q < 0, -1 - q, q)
+                    q = ti.select(q >= n, 2 * n - 1 - q, q)
+                    s += (1.0 - (o / 2.5) ** 2) * ti.cast(src[c + (q - k) * stride], ti.f32)
+                dst[c] = s * scale
 
 
 @ti.kernel
@@ -43,12 +55,12 @@ def _coarse_density(dim: ti.template(), count: ti.types.ndarray(), res: ivec3, n
     result in `a` in 3D, in `b` in 2D). Particles whose cell reads ≥ SKIP_COARSE are interior (ρ > α_∂Ω,
     checked by a test on splash frames), so their exact gather is skipped: the cost of the stage
     then follows the surface, not the volume."""
-    _blur(dim, 0, count, a, res, nc, 1.0)
+    _blur(dim, 0, count, a, res, 1.0)
     if ti.static(dim == 2):
-        _blur(dim, 1, a, b, res, nc, inv_full)
+        _blur(dim, 1, a, b, res, inv_full)
     else:
-        _blur(dim, 1, a, b, res, nc, 1.0)
-        _blur(dim, 2, b, a, res, nc, inv_full)
+        _blur(dim, 1, a, b, res, 1.0)
+        _blur(dim, 2, b, a, res, inv_full)
 
 
 @ti.func
