@@ -67,9 +67,12 @@ def dam_break(out: Path, quick: bool, arch: str) -> dict:
     return res
 
 
-def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 5, scene_name: str = "drop") -> dict:
-    """Per-stage wall time of one 3D substep of a scene at `res` cells across (the drop after it
-    has hit the pool; the crown 4 ms after impact, when its wall is up)."""
+def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_name: str = "drop") -> dict:
+    """Per-stage wall time of 3D substeps of a scene at `res` cells across (the drop after it has
+    hit the pool; the crown 4 ms after impact, when its wall is up). This machine is shared and
+    noisy (a substep now and then takes 1.5x as long, all stages alike), so each substep's stages
+    are kept: the table gives means and medians, and the thin-sheet share both as the ratio of the
+    means and as the median of the per-substep ratios."""
     import taichi as ti
 
     from .density import Density
@@ -79,15 +82,21 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 5, scene_nam
     sim = Simulation(scene, res=res_cells)
     sim.step(0.01 if scene_name == "drop" else 4.0 / scene.fps)  # compile and settle
     sim.profile = True
-    for k in sim.timers:
-        sim.timers[k] = 0.0
     dt = 0.5 * sim.dt_limit()
-    t0 = time.perf_counter()
+    rows, totals = [], []
     for _ in range(substeps):
+        before = dict(sim.timers)
+        ti.sync()
+        t0 = time.perf_counter()
         sim.substep(dt)
-    ti.sync()
-    total = (time.perf_counter() - t0) / substeps
-    stages = {k: v / substeps for k, v in sim.timers.items()}
+        ti.sync()
+        totals.append(time.perf_counter() - t0)
+        rows.append({k: sim.timers[k] - before[k] for k in sim.timers})
+    totals = np.array(totals)
+    per = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    stages = {k: float(v.mean()) for k, v in per.items()}
+    medians = {k: float(np.median(v)) for k, v in per.items()}
+    sheet = sum(per[k] for k in SHEET_STAGES if k in per)
     dens = Density(3, sim.dx)
     dens.compute(sim.p, sim.cells_sort, sim.grid)
     ti.sync()
@@ -96,16 +105,23 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 5, scene_nam
     ti.sync()
     stages_extra = {"density_eq12 gathered for every particle (reference; the sheet stage skips the interior)":
                     time.perf_counter() - t1}
+    total = float(totals.mean())
     res = {"benchmark": "substep_breakdown_3d", "machine": _machine(arch), "scene": scene_name, "cells": list(sim.cells),
-           "particles": sim.p.n, "substep_s": total, "stages_s": stages, "extra_s": stages_extra,
-           "cg_iters": sim.pressure.last["iters"]}
-    print(f"\n3D substep breakdown: {scene_name} scene, {sim.cells} cells, {sim.p.n} particles, backend {arch}")
+           "particles": sim.p.n, "substeps": substeps, "substep_s": total, "substep_median_s": float(np.median(totals)),
+           "substep_all_s": totals.tolist(), "stages_s": stages, "stages_median_s": medians, "extra_s": stages_extra,
+           "cg_iters": sim.pressure.last["iters"],
+           "sheet_stages_share": float(sheet.mean() / total),
+           "sheet_stages_share_median": float(np.median(sheet / totals))}
+    print(f"\n3D substep breakdown: {scene_name} scene, {sim.cells} cells, {sim.p.n} particles, backend {arch}, "
+          f"{substeps} substeps")
+    print(f"  {'stage':12s} {'mean ms':>9s} {'share':>7s} {'median ms':>10s}")
     for k, v in sorted(stages.items(), key=lambda kv: -kv[1]):
-        print(f"  {k:12s} {1000 * v:9.1f} ms  {100 * v / total:5.1f} %")
-    sh = sum(stages.get(k, 0.0) for k in SHEET_STAGES)
-    res["sheet_stages_share"] = sh / total
-    print(f"  thin-sheet stages ({', '.join(SHEET_STAGES)}): {1000 * sh:.1f} ms = {100 * sh / total:.1f} % of the substep")
-    print(f"  {'total':12s} {1000 * total:9.1f} ms   (CG iterations in the last solve: {res['cg_iters']})")
+        print(f"  {k:12s} {1000 * v:9.1f} {100 * v / total:6.1f} % {1000 * medians[k]:10.1f}")
+    print(f"  {'total':12s} {1000 * total:9.1f} {'':8s} {1000 * res['substep_median_s']:10.1f}   "
+          f"(CG iterations in the last solve: {res['cg_iters']})")
+    print(f"  thin-sheet stages ({', '.join(SHEET_STAGES)}): {1000 * sheet.mean():.1f} ms = "
+          f"{100 * res['sheet_stages_share']:.1f} % of the substep (median of the per-substep shares: "
+          f"{100 * res['sheet_stages_share_median']:.1f} %)")
     for k, v in stages_extra.items():
         print(f"  {k}: {1000 * v:.1f} ms")
     out.mkdir(parents=True, exist_ok=True)

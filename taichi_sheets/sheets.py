@@ -8,7 +8,7 @@ substep, particle), so one seed reproduces a run bit for bit.
 import numpy as np
 import taichi as ti
 
-from .funcs import hash01, ivec3, lin, row_span, rows_begin, sym_eig, unlin
+from .funcs import hash01, ivec3, lin, row_span, rows_begin, sym_eig
 from .grid import full_lattice_density
 from .neighbors import CellSort, _exclusive_scan
 from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
