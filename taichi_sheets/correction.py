@@ -74,8 +74,7 @@ def _springs(dim: ti.template(), unit: ti.template(), aniso: ti.template(), x: t
 
 @ti.kernel
 def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(),
-             lvl: ti.types.ndarray(),
-             fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
+             lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
              nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, d0: ti.f32,
              dt: ti.f32, k: ti.f32, max_stretch: ti.f32, dxc: ti.types.ndarray()):
     for i in range(n):
@@ -164,14 +163,14 @@ class Correction:
             self.dxc = ti.Vector.ndarray(self.dim, ti.f32, cap)   # correction displacement (m)
             self.vnew = ti.Vector.ndarray(self.dim, ti.f32, cap)  # re-sampled velocity (m/s)
 
-    def apply(self, p, cells, sheets, dt: float) -> None:
+    def apply(self, p, cells, nrm, dt: float) -> None:
         """Springs from the sorted positions, velocity re-sampling, then the move (all from one
-        snapshot, so the result does not depend on the order of particles). `sheets` analysed this
-        snapshot (its outward normals)."""
+        snapshot, so the result does not depend on the order of particles). `nrm`: the outward
+        normals of this snapshot's surface particles (`Sheets.nrm`)."""
         self._ensure(p.capacity)
         g, prm = self.grid, self.prm
         d0 = 0.5 * g.dx
-        _offsets(self.dim, p.level_max == 1, p.x, p.m, p.level, p.flags, p.stretch, p.axes, sheets.nrm, p.n,
+        _offsets(self.dim, p.level_max == 1, p.x, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
                  cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch, self.dxc)
         self.moved = _resample(self.dim, p.x, p.v, p.m, p.level, p.n, cells.start, g.res3, g.dx, d0,
                                prm.resample_radius, self.dxc, self.vnew)

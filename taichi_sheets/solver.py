@@ -207,7 +207,7 @@ class Simulation:
                 sh.select(p, self.cells_sort)                          # Alg. 1, Eq. 21–23
         if prm.correction.enabled:
             with self._stage("correction"):
-                self.correction.apply(p, self.cells_sort, sh, dt)      # §4 springs + re-sampling
+                self.correction.apply(p, self.cells_sort, sh.nrm, dt)  # §4 springs + re-sampling
         if prm.sheets.enabled:
             with self._stage("sheets"):
                 inserted = sh.append(p)

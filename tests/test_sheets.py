@@ -108,7 +108,7 @@ def _corrected(x, level_max=1):
     nrm = sh.nrm.to_numpy()[: p.n]
     p.level_max = level_max  # > 1 takes the general (per-pair tested) spring loop
     c = Correction(3, sh.grid, CorrectionParams())
-    c.apply(p, cells, sh, 0.1 / CorrectionParams().stiffness)
+    c.apply(p, cells, sh.nrm, 0.1 / CorrectionParams().stiffness)
     return c.dxc.to_numpy()[: p.n], before, nrm
 
 
