@@ -133,10 +133,10 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
     j ≠ i with mass; with `mirror` the neighbours' images across the nearby walls count too (they
     lie inside the direct ball, so the same pass finds them): 1 for one wall (one image, no
     branch), 2 for an edge or a corner (the images across each set of walls). The flags are
-    static: each call site
-    compiles only the work it needs. Weights are branch-free, max(1 − r²/h², 0): a third of the
-    particles a gather visits lie outside the ball in no predictable order, and a mispredicted
-    branch per pair cost more than the arithmetic."""
+    static: each call site compiles only the work it needs. Weights are branch-free,
+    max(1 − r²/h², 0): about 60 % of the particles a gather visits lie outside the ball, in no
+    predictable order, and a mispredicted branch per pair cost more than the arithmetic (a loop
+    with no branch and no store runs about twice as fast per particle visited)."""
     inv_h2 = 1.0 / (h * h)
     srho = 0.0
     sw = 0.0
