@@ -232,8 +232,9 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
     """Eq. 12 for every particle the coarse density cannot clear (≥ SKIP_COARSE: interior, it
     keeps the coarse value and identity anisotropy) and every inserted particle (its removal test
     needs the nearest neighbour). Where the coarse density is below LIKELY_SURFACE the particle is
-    almost surely surface (93 % on a crown frame), so the same pass takes the Eq. 17–18 sums and
-    finishes its anisotropy; `_anisotropy` does the few others that turn out to be surface."""
+    almost surely surface (93 % on a crown frame), and so is an inserted one (all of them there),
+    so the same pass takes the Eq. 17–18 sums and finishes its anisotropy; `_anisotropy` does the
+    few others that turn out to be surface."""
     stats[0] = 0
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
@@ -245,9 +246,11 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
             axes[i] = ti.Matrix.identity(ti.f32, dim)
         r_i = _coarse_at(dim, coarse, xi, dx, res)
         best, best_d2 = -1, 1e30
-        if (f & INSERTED) != 0:
-            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, True, False, x, m, i, xi, h, L, dx, res, start)
+        if (f & INSERTED) != 0:  # inserted where a sheet was thin: nearly always surface
+            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, True, True, x, m, i, xi, h, L, dx, res, start)
             r_i = srho * inv_full
+            if r_i <= alpha_s and sw > 0.0:
+                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
         elif r_i < LIKELY_SURFACE and lvl[i] == 1:
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, xi, h, L, dx, res, start)
             r_i = srho * inv_full
