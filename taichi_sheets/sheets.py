@@ -426,6 +426,7 @@ def _thin_round(dim: ti.template(), brute: ti.template(), cx: ti.types.ndarray()
                 s = 1
         state2[c] = s
     undecided = 0
+    ti.loop_config(serialize=brute)  # a parallel loop costs ~0.1 ms to start: more than a few candidates
     for c in range(nc):
         state[c] = state2[c]
         if state2[c] == 0:
@@ -435,15 +436,23 @@ def _thin_round(dim: ti.template(), brute: ti.template(), cx: ti.types.ndarray()
 
 @ti.kernel
 def _accept_count(cpi: ti.types.ndarray(), cpj: ti.types.ndarray(), nc: ti.i32, state: ti.types.ndarray(),
-                  acc: ti.types.ndarray(), kpar: ti.types.ndarray(), n: ti.i32):
+                  acc: ti.types.ndarray(), aoff: ti.types.ndarray(), kpar: ti.types.ndarray(), n: ti.i32) -> ti.i32:
+    """How many accepted insertions each parent is in (kpar), and the accepted candidates' output
+    slots (aoff, in candidate order: one serial pass, cheaper than a parallel scan for the few
+    hundred to thousands of candidates a substep has). Returns how many were accepted."""
     for i in range(n):
         kpar[i] = 0
+    total = 0
+    ti.loop_config(serialize=True)
     for c in range(nc):
+        aoff[c] = total
         a = 1 if state[c] == 1 else 0
         acc[c] = a
         if a:
-            ti.atomic_add(kpar[cpi[c]], 1)
-            ti.atomic_add(kpar[cpj[c]], 1)
+            kpar[cpi[c]] += 1
+            kpar[cpj[c]] += 1
+            total += 1
+    return total
 
 
 @ti.kernel
@@ -453,6 +462,7 @@ def _insert(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
             nc: ti.i32, acc: ti.types.ndarray(), aoff: ti.types.ndarray(), kpar: ti.types.ndarray()):
     """Alg. 1 mass bookkeeping: a parent in k accepted insertions gives each child m/(k+2) and keeps
     the rest (k = 1: the paper's 1/3 and 2/3), so the total is conserved to round-off."""
+    ti.loop_config(serialize=True)  # a few hundred to thousands: cheaper than starting a parallel loop
     for c in range(nc):
         if acc[c]:
             i, j = cpi[c], cpj[c]
@@ -553,9 +563,8 @@ class Sheets:
             if _thin_round(d, brute, c.x, c.m, c.level, c.flags, nc, self.csort.start, g.res3, self.dx, r,
                            self.cstate, self.cstate2) == 0:
                 break
-        _accept_count(c.level, c.flags, nc, self.cstate, self.cacc, self.kpar, p.n)
-        _exclusive_scan(self.cacc, self.caoff, self.cbsum, nc)
-        self.n_accepted = k = int(self.caoff[nc])
+        self.n_accepted = k = _accept_count(c.level, c.flags, nc, self.cstate, self.cacc, self.caoff, self.kpar,
+                                            p.n)
         return k
 
     def append(self, p) -> int:
@@ -576,5 +585,4 @@ class Sheets:
             self.cstate2 = ti.ndarray(ti.i32, cap)
             self.cacc = ti.ndarray(ti.i32, cap + 1)
             self.caoff = ti.ndarray(ti.i32, cap + 2)
-            self.cbsum = ti.ndarray(ti.i32, cap // 1024 + 2)
         self.cstate.fill(0)
