@@ -308,7 +308,8 @@ def _remove(x: ti.types.ndarray(), m: ti.types.ndarray(), fl: ti.types.ndarray()
 
 @ti.func
 def _eligible(fl: ti.template(), m: ti.template(), lvl: ti.template(), j, min_mass):
-    return (fl[j] & DEAD) == 0 and lvl[j] == 1 and m[j] >= min_mass
+    """Alive, unit level and heavy enough to parent an insertion (evaluated without branches)."""
+    return ((fl[j] & DEAD) == 0) & (lvl[j] == 1) & (m[j] >= min_mass)
 
 
 @ti.kernel
@@ -341,10 +342,9 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                         # Eq. 23 fails: those pairs are out before the costly midpoint query. The
                         # tests are evaluated without branches (a pair passes one in 3 or fewer, in
                         # no predictable order), then one branch for the rare pair that passes all
-                        fj = fl[j]
-                        ok = (r2 > 4.0 * dmin * dmin) & (r2 < dmax * dmax) & (j != i) & ((fj & DEAD) == 0) & \
-                            (lvl[j] == 1) & (m[j] >= min_mass) & (d.dot(v[j] - vi) > 0.0) & \
-                            (((fj & THIN) == 0) | (j > i))  # two thin ones: counted from the lower index
+                        ok = (r2 > 4.0 * dmin * dmin) & (r2 < dmax * dmax) & (j != i) & \
+                            _eligible(fl, m, lvl, j, min_mass) & (d.dot(v[j] - vi) > 0.0) & \
+                            (((fl[j] & THIN) == 0) | (j > i))  # two thin ones: counted from the lower index
                         if ok:
                             mid = xi + 0.5 * d
                             if solid[_cell_of(dim, mid, dx, res)] != 0:
