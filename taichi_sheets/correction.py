@@ -72,11 +72,36 @@ def _springs(dim: ti.template(), unit: ti.template(), aniso: ti.template(), x: t
     return disp
 
 
+@ti.func
+def _sharp_velocity(dim: ti.template(), x: ti.template(), v: ti.template(), m: ti.template(), y, h, dx, res,
+                    start: ti.template(), vi):
+    """Sharp-kernel velocity at y from the snapshot's particles (u(x_i) ≈ u_i near a particle);
+    vi where no particle has weight."""
+    sw = 0.0
+    su = ti.Vector([0.0] * dim)
+    lo, hi = rows_begin(dim, y, h, dx, res)
+    for ra in range(lo[0], hi[0] + 1):
+        for rb in range(lo[1], hi[1] + 1):
+            p0, p1 = row_span(dim, ra, rb, y, h, dx, res, start)
+            for j in range(p0, p1):
+                w = m[j] * w_sharp((x[j] - y).norm_sqr(), h)
+                sw += w
+                su += w * v[j]
+    out = vi
+    if sw > 0.0:
+        out = su / sw
+    return out
+
+
 @ti.kernel
-def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(),
-             lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
-             nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, d0: ti.f32,
-             dt: ti.f32, k: ti.f32, max_stretch: ti.f32, dxc: ti.types.ndarray()):
+def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+             m: ti.types.ndarray(), lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(),
+             axes: ti.types.ndarray(), nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3,
+             dx: ti.f32, d0: ti.f32, dt: ti.f32, k: ti.f32, max_stretch: ti.f32, factor: ti.f32,
+             dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
+    """Each particle's Eq. 18 displacement and its velocity re-sampled at the moved position, both
+    from the unmoved snapshot (nothing moves before `_apply`), so one pass does both."""
+    moved = 0
     for i in range(n):
         xi = x[i]
         r_i = _radius(dim, lvl[i], d0)
@@ -108,34 +133,13 @@ def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), m: 
         if L > r_i:
             disp *= r_i / L
         dxc[i] = disp
-
-
-@ti.kernel
-def _resample(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
-              lvl: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, d0: ti.f32,
-              factor: ti.f32, dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
-    """Sharp-kernel velocity at each moved particle's new position (u(x_i) ≈ u_i near a particle)."""
-    moved = 0
-    for i in range(n):
         vi = v[i]
-        h = factor * _radius(dim, lvl[i], d0)
+        h = factor * r_i
         # below 1e-3·h the particle's own sharp weight (≥ 1e5) outweighs its neighbours' by 1e3:
         # the re-sampled velocity would be its own to 1e-3, so the gather is skipped
-        if dxc[i].norm_sqr() > 1e-6 * h * h:
+        if disp.norm_sqr() > 1e-6 * h * h:
             moved += 1
-            y = x[i] + dxc[i]
-            sw = 0.0
-            su = ti.Vector([0.0] * dim)
-            lo, hi = rows_begin(dim, y, h, dx, res)
-            for ra in range(lo[0], hi[0] + 1):
-                for rb in range(lo[1], hi[1] + 1):
-                    p0, p1 = row_span(dim, ra, rb, y, h, dx, res, start)
-                    for j in range(p0, p1):
-                        w = m[j] * w_sharp((x[j] - y).norm_sqr(), h)
-                        sw += w
-                        su += w * v[j]
-            if sw > 0.0:
-                vi = su / sw
+            vi = _sharp_velocity(dim, x, v, m, xi + disp, h, dx, res, start, vi)
         vnew[i] = vi
     return moved
 
@@ -170,8 +174,7 @@ class Correction:
         self._ensure(p.capacity)
         g, prm = self.grid, self.prm
         d0 = 0.5 * g.dx
-        _offsets(self.dim, p.level_max == 1, p.x, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
-                 cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch, self.dxc)
-        self.moved = _resample(self.dim, p.x, p.v, p.m, p.level, p.n, cells.start, g.res3, g.dx, d0,
-                               prm.resample_radius, self.dxc, self.vnew)
+        self.moved = _offsets(self.dim, p.level_max == 1, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm,
+                              p.n, cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
+                              prm.resample_radius, self.dxc, self.vnew)
         _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)
