@@ -94,6 +94,7 @@ class Simulation:
         self.timers = {s: 0.0 for s in STAGES}
         self.counters = dict(substeps=0, emitted=0)
         self._frame_counts = dict(n_inserted=0, n_removed=0)
+        self._dead = 0  # particles flagged DEAD since the last sort (still in the arrays, no mass)
         self._frame_cfl = 0.0
         self._speed = self.p.speed_stats()[0]
         self._check_state()
@@ -138,6 +139,7 @@ class Simulation:
                     "too fast for this resolution; check the scene's velocities, or lower the frame rate")
         self.t = t_end
         self.frame += 1
+        self._drop_dead()
         return self.frame_stats(n_sub, iters, time.perf_counter() - wall)
 
     @contextlib.contextmanager
@@ -159,10 +161,13 @@ class Simulation:
             self.t += dt
             return
         with self._stage("sort"):
-            self.cells_sort.sort(p)                                    # §1.1 counting sort, shared
+            self.cells_sort.sort(p, dead=self._dead)                   # §1.1 counting sort, shared
+            self._dead = 0                                             # (drops last substep's removals)
+        n_sorted = p.n
         self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
-        with self._stage("p2g"):
-            transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic)  # Eq. 11 (+ Eq. 15 mass)
+        with self._stage("p2g"):                                       # Eq. 11 (+ Eq. 15 mass)
+            transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, moved=prm.correction.enabled,
+                         n_sorted=n_sorted)
         with self._stage("classify"):
             classify(g, prm.alpha_liquid)                              # Eq. 15
         with self._stage("extrapolate"):
@@ -214,9 +219,17 @@ class Simulation:
         sh.steps += 1
         self._frame_counts["n_inserted"] += inserted
         self._frame_counts["n_removed"] += removed
-        if removed or inserted or prm.correction.enabled:
+        # no second sort: P2G takes the moved particles in wider slabs and the appended ones after
+        # them; the removed ones (DEAD, no mass) wait for the next sort (or `_drop_dead`)
+        self._dead += removed
+
+    def _drop_dead(self) -> None:
+        """Compact the particles removed since the last sort out of the arrays (at a frame's end,
+        so what a frame reports and writes holds live particles only)."""
+        if self._dead:
             with self._stage("resort"):
-                self.cells_sort.sort(p, dead=removed)
+                self.cells_sort.sort(self.p, dead=self._dead)
+            self._dead = 0
 
     def _emit(self, dt: float) -> None:
         for src in self.sources:
@@ -254,10 +267,12 @@ class Simulation:
         return out
 
     def particles_numpy(self) -> dict:
+        self._drop_dead()
         return self.p.numpy()
 
     # -- checkpoints -----------------------------------------------------------------------------
     def state(self) -> dict:
+        self._drop_dead()
         d = {f"p_{k}": v for k, v in self.p.numpy().items()}
         d.update(t=np.float64(self.t), frame=np.int64(self.frame), speed=np.float64(self._speed),
                  V0=np.float64(self.pressure.V0 if self.pressure.V0 is not None else np.nan),
@@ -275,3 +290,4 @@ class Simulation:
             s.phase = float(ph)
         self.counters["emitted"] = int(d["emitted"])
         self.sheets.steps = int(d["sheet_steps"]) if "sheet_steps" in d else 0
+        self._dead = 0

@@ -1,10 +1,10 @@
 """Particle→grid (Ando Eq. 11, plus the cell mass of Eq. 15 and the density level set) and
 grid→particle (Ando Eq. 16).
 
-P2G is one scatter with a backend-chosen strategy (SPEC §9): on the CPU a two-colour slab scatter
-over the sorted particles (slabs of cells along the slowest axis, wider than the stencil, so slabs
-of one colour never write the same entry: plain load+store, no float atomics, deterministic); on
-GPUs atomics over the sorted particles.
+P2G is one scatter with a backend-chosen strategy (SPEC §9): on the CPU a two- (or three-) colour
+slab scatter over the sorted particles (slabs of cells along the slowest axis, so slabs of one
+colour never write the same entry: plain load+store, no float atomics, deterministic); on GPUs
+atomics over the sorted particles.
 """
 
 import math
@@ -107,7 +107,7 @@ def _clear(u: ti.types.ndarray(), uw: ti.types.ndarray(), cmass: ti.types.ndarra
 def _p2g(dim: ti.template(), atomic: ti.template(), S: ti.template(), x: ti.types.ndarray(),
          v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(), n: ti.i32,
          start: ti.types.ndarray(), res: ivec3, dx: ti.f32, support: ti.f32, rho_scale: ti.f32,
-         slab: ti.i32, colour: ti.i32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
+         slab: ti.i32, colour: ti.i32, ncol: ti.i32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
          cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
     if ti.static(atomic):
         for p in range(n):
@@ -116,12 +116,24 @@ def _p2g(dim: ti.template(), atomic: ti.template(), S: ti.template(), x: ti.type
         nk = res[dim - 1]
         plane = ncells(dim, res) // nk
         ns = (nk + slab - 1) // slab
-        for k in range((ns - colour + 1) // 2):
-            s = 2 * k + colour
+        for k in range((ns - colour + ncol - 1) // ncol):
+            s = ncol * k + colour
             c0 = s * slab * plane
             c1 = ti.min((s + 1) * slab, nk) * plane
             for p in range(start[c0], start[c1]):
                 _scatter(dim, atomic, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+
+
+@ti.kernel
+def _p2g_tail(dim: ti.template(), S: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+              m: ti.types.ndarray(), lvl: ti.types.ndarray(), n0: ti.i32, n: ti.i32, res: ivec3, dx: ti.f32,
+              support: ti.f32, rho_scale: ti.f32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
+              cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
+    """The particles appended after the sort (sheet insertions, a few hundred): one serial pass
+    after both colours, so it races with nothing."""
+    ti.loop_config(serialize=True)
+    for p in range(n0, n):
+        _scatter(dim, False, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
 
 
 @ti.kernel
@@ -157,22 +169,36 @@ def stencil(support: float, level_max: int, dim: int) -> int:
     return int(math.floor(2.0 * support * level_max ** (1.0 / dim))) + 1
 
 
-def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1) -> None:
+def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved: bool = False,
+        n_sorted: int | None = None) -> None:
     """Eq. 11 on every face, cell masses (Eq. 15) and the density level set; faces left without a
-    particle are marked invalid for extrapolation."""
+    particle are marked invalid for extrapolation.
+
+    `cells` bins the first `n_sorted` particles (default: all); the rest were appended since and
+    are scattered after them. `moved`: particles may lie up to one cell outside the cell they are
+    binned in (the position correction moves them at most one particle radius, ≤ Δx up to ℓ = 8),
+    so the slabs widen by a cell on each side: the sheet stage then needs no second sort."""
     dim = grid.dim
+    n_sorted = p.n if n_sorted is None else n_sorted
     S = stencil(support, level_max, dim)
-    reach = max(STENCIL_REACH, (S + 1) // 2)
-    slab = 2 * reach + 1  # wider than one particle's write span, so same-colour slabs never meet
+    reach = max(STENCIL_REACH, (S + 1) // 2) + (1 if moved else 0)
+    # slabs of one colour lie (ncol − 1)·slab ≥ 2·reach cells apart, so they never write the same
+    # entry. Moved particles reach a cell further: three colours of narrower slabs then keep
+    # ~7 slabs per colour at 64 cells (two colours of 7-cell slabs left 5, and the slab holding
+    # a splash's centre made one thread wait for the other)
+    ncol, slab = (3, reach) if moved else (2, 2 * reach + 1)
     _clear(grid.u, grid.uw, grid.cmass, grid.rho)
     args = (p.x, p.v, p.m, p.level, p.n, cells.start, grid.res3, grid.dx, support,
             1.0 / 2 ** dim, slab)  # N0 = 2^d particles per full cell
     outs = (grid.u, grid.uw, grid.cmass, grid.rho)
     if atomic:
-        _p2g(dim, True, S, *args, -1, *outs)
+        _p2g(dim, True, S, *args, -1, 1, *outs)
     else:
-        _p2g(dim, False, S, *args, 0, *outs)
-        _p2g(dim, False, S, *args, 1, *outs)
+        for colour in range(ncol):
+            _p2g(dim, False, S, *args, colour, ncol, *outs)
+        if p.n > n_sorted:
+            _p2g_tail(dim, S, p.x, p.v, p.m, p.level, n_sorted, p.n, grid.res3, grid.dx, support, 1.0 / 2 ** dim,
+                      *outs)
     _finish(dim, grid.u, grid.uw, grid.w, grid.valid)
 
 
