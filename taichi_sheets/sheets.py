@@ -105,6 +105,20 @@ def _near_walls(dim: ti.template(), xi, h, L):
 
 
 @ti.func
+def _row_reaches_wall(dim: ti.template(), ra, rb, u, wall, reach, dx):
+    """Whether the row of cells (·, ra, rb) comes within `reach` of the wall along the axis in u
+    (one axis): only such rows hold particles whose images can lie within h of the centre
+    (an image is as far from the centre as the particle and the centre are from the wall,
+    together). A wall across the rows (axis 0) is near every row."""
+    near = u[0] > 0.0
+    for a in ti.static(range(1, dim)):
+        r = ra if ti.static(a == 1) else rb
+        dist = ti.max(ti.max(r * dx - wall[a], wall[a] - (r + 1) * dx), 0.0)
+        near = near or (u[a] > 0.0 and dist < reach)
+    return near
+
+
+@ti.func
 def _mirrored(dim: ti.template(), mask: ti.template(), d, xj, xi, wall):
     """Offset from x_i of x_j's image across the walls of the axes in `mask` (wall[a]: the plane's
     coordinate, 0 or L_a), from the direct offset d = x_j − x_i."""
@@ -144,10 +158,14 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
     swdd = ti.Matrix.zero(ti.f32, dim, dim)
     best, best_d2 = -1, 1e30
     u = ti.Vector([ti.cast((near_walls >> a) & 1, ti.f32) for a in ti.static(range(dim))])
+    reach = h - (u * ti.abs(xi - wall)).sum()  # one wall: how far beyond it images can still count
     lo, hi = rows_begin(dim, xi, h, dx, res)
     for ra in range(lo[0], hi[0] + 1):
         for rb in range(lo[1], hi[1] + 1):
             p0, p1 = row_span(dim, ra, rb, xi, h, dx, res, start)
+            img = True
+            if ti.static(mirror == 1):
+                img = _row_reaches_wall(dim, ra, rb, u, wall, reach, dx)
             for j in range(p0, p1):
                 xj = x[j]
                 mj = m[j]
@@ -161,11 +179,12 @@ def _gather(dim: ti.template(), mirror: ti.template(), nearest: ti.template(), m
                     if r2 < best_d2 and j != i and mj > 0.0:
                         best, best_d2 = j, r2
                 if ti.static(mirror == 1):  # one wall: its image, branch-free (u: its axis)
-                    e = d + u * (2.0 * wall - xj - xi - d)
-                    we = ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0)
-                    srho += mj * we
-                    if ti.static(moments):
-                        _accumulate(dim, ti.select(mj > 0.0, we, 0.0), e, sw, swd, swdd)
+                    if img:
+                        e = d + u * (2.0 * wall - xj - xi - d)
+                        we = ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0)
+                        srho += mj * we
+                        if ti.static(moments):
+                            _accumulate(dim, ti.select(mj > 0.0, we, 0.0), e, sw, swd, swdd)
                 if ti.static(mirror == 2):  # an edge or a corner: every wall set's image
                     for mask in ti.static(range(1, 2 ** dim)):
                         if (near_walls & mask) == mask:
@@ -228,13 +247,13 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
              start: ti.types.ndarray(), coarse: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
              inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
              nrm: ti.types.ndarray(), near: ti.types.ndarray(),
-             near_d2: ti.types.ndarray(), stats: ti.types.ndarray()):
+             near_d2: ti.types.ndarray(), stats: ti.types.ndarray(), band: ti.types.ndarray(), skip: ti.f32):
     """Eq. 12 for every particle the coarse density cannot clear (≥ SKIP_COARSE: interior, it
     keeps the coarse value and identity anisotropy) and every inserted particle (its removal test
     needs the nearest neighbour). Where the coarse density is below LIKELY_SURFACE the particle is
     almost surely surface (93 % on a crown frame), and so is an inserted one (all of them there),
-    so the same pass takes the Eq. 17–18 sums and finishes its anisotropy; `_anisotropy` does the
-    few others that turn out to be surface."""
+    so the same pass takes the Eq. 17–18 sums and finishes its anisotropy. The rest of the band
+    (mostly interior: 5 % turn out surface) is marked in `band` for `_band_density`."""
     stats[0] = 0
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for i in range(n):
@@ -246,6 +265,7 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
             axes[i] = ti.Matrix.identity(ti.f32, dim)
         r_i = _coarse_at(dim, coarse, xi, dx, res)
         best, best_d2 = -1, 1e30
+        b = 0
         if (f & INSERTED) != 0:  # inserted where a sheet was thin: nearly always surface
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, True, True, x, m, i, xi, h, L, dx, res, start)
             r_i = srho * inv_full
@@ -256,26 +276,140 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
             r_i = srho * inv_full
             if r_i <= alpha_s and sw > 0.0:
                 _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
-        elif r_i < SKIP_COARSE:
-            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, False, x, m, i, xi, h, L, dx, res, start)
-            r_i = srho * inv_full
+        elif r_i < skip:
+            b = 1  # Eq. 12 in `_band_density`
+        band[i] = b
         rho[i] = r_i
         near[i] = best
         near_d2[i] = best_d2
 
 
 @ti.kernel
-def _anisotropy(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-                fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
-                start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32, alpha_s: ti.f32,
-                beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(), stats: ti.types.ndarray()):
-    """Eq. 17–20 for the surface particles (ρ ≤ α_∂Ω, ℓ = 1) `_density` left without them."""
-    L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
+def _band_list(band: ti.types.ndarray(), n: ti.i32, lst: ti.types.ndarray()) -> ti.i32:
+    """The marked particles' indices in index order (so in cell order): one serial pass, cheaper
+    than a parallel scan's three launches, and the grouping below is the same every run."""
+    k = 0
+    ti.loop_config(serialize=True)
     for i in range(n):
-        if rho[i] <= alpha_s and lvl[i] == 1 and (fl[i] & SURFACE) == 0:
-            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, x[i], h, L, dx, res, start)
-            if sw > 0.0:
-                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
+        if band[i] != 0:
+            lst[k] = i
+            k += 1
+    return k
+
+
+@ti.func
+def _union_span(dim: ti.template(), G: ti.template(), r1, r2, Y, h, dx, res, start: ti.template()):
+    """The particle range covering row (·, r1, r2) for all G centres Y[q]: each centre's
+    ball-clipped span, merged (they are neighbours in the sort, so the spans overlap)."""
+    p0, p1 = 1 << 30, 0
+    for q in ti.static(range(G)):
+        y = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
+        a0, a1 = row_span(dim, r1, r2, y, h, dx, res, start)
+        if a1 > a0:
+            p0 = ti.min(p0, a0)
+            p1 = ti.max(p1, a1)
+    return p0, ti.max(p1, p0)
+
+
+@ti.func
+def _group_density(dim: ti.template(), G: ti.template(), mirror: ti.template(), x: ti.template(),
+                   m: ti.template(), Y, U, Wl, h, dx, res, start: ti.template()):
+    """Eq. 12 for G centres in one pass over the union of their neighbourhoods: a visited
+    particle's load and a row's setup are shared by the group (G = 4 is 2.2× faster per centre
+    than one gather each, measured on a crown frame; the extra particles only add zero weights).
+    With `mirror` each centre adds the images across its one nearby wall (U[q]: that axis, 0
+    without a wall; Wl[q]: the plane)."""
+    inv_h2 = 1.0 / (h * h)
+    S = ti.Vector([0.0] * G)
+    y0 = ti.Vector([Y[0, a] for a in ti.static(range(dim))])
+    lo, hi = rows_begin(dim, y0, h, dx, res)
+    for q in ti.static(range(1, G)):
+        yq = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
+        l2, h2 = rows_begin(dim, yq, h, dx, res)
+        lo = ti.min(lo, l2)
+        hi = ti.max(hi, h2)
+    for ra in range(lo[0], hi[0] + 1):
+        for rb in range(lo[1], hi[1] + 1):
+            p0, p1 = _union_span(dim, G, ra, rb, Y, h, dx, res, start)
+            img = False
+            if ti.static(mirror):
+                for q in ti.static(range(G)):
+                    uq = ti.Vector([U[q, a] for a in ti.static(range(dim))])
+                    wq = ti.Vector([Wl[q, a] for a in ti.static(range(dim))])
+                    yq = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
+                    img = img or _row_reaches_wall(dim, ra, rb, uq, wq, h - (uq * ti.abs(yq - wq)).sum(), dx)
+            for j in range(p0, p1):
+                xj = x[j]
+                mj = m[j]
+                for q in ti.static(range(G)):
+                    yq = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
+                    d = xj - yq
+                    S[q] += mj * ti.max(1.0 - d.norm_sqr() * inv_h2, 0.0)
+                    if ti.static(mirror):
+                        if img:
+                            uq = ti.Vector([U[q, a] for a in ti.static(range(dim))])
+                            wq = ti.Vector([Wl[q, a] for a in ti.static(range(dim))])
+                            e = d + uq * (2.0 * wq - xj - yq - d)
+                            S[q] += mj * ti.max(1.0 - e.norm_sqr() * inv_h2, 0.0) * uq.sum()
+    return S
+
+
+BAND_GROUP = 4  # band particles per shared gather (see _group_density)
+
+
+@ti.kernel
+def _band_density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+                  fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
+                  lst: ti.types.ndarray(), nb: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
+                  inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
+                  nrm: ti.types.ndarray(), stats: ti.types.ndarray()):
+    """Eq. 12 for the band `_density` marked (coarse density in [LIKELY_SURFACE, SKIP_COARSE)),
+    BAND_GROUP consecutive ones (neighbours in the sort) per shared gather; the few that turn out
+    surface (ρ ≤ α_∂Ω) then take the Eq. 17–18 sums in a gather of their own. A group with a
+    particle near an edge or a corner of the domain (several walls), or spread over more than
+    two cells, gathers one by one."""
+    G = ti.static(BAND_GROUP)
+    L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
+    for k in range((nb + G - 1) // G):
+        idx = ti.Vector([0] * G)
+        Y = ti.Matrix.zero(ti.f32, G, dim)
+        U = ti.Matrix.zero(ti.f32, G, dim)
+        Wl = ti.Matrix.zero(ti.f32, G, dim)
+        walls, several = 0, False
+        for q in ti.static(range(G)):
+            i = lst[ti.min(k * G + q, nb - 1)]  # a short last group repeats its last particle
+            idx[q] = i
+            xi = x[i]
+            near_walls, wall = _near_walls(dim, xi, h, L)
+            walls |= near_walls
+            several = several or (near_walls & (near_walls - 1)) != 0
+            for a in ti.static(range(dim)):
+                Y[q, a] = xi[a]
+                U[q, a] = ti.cast((near_walls >> a) & 1, ti.f32)
+                Wl[q, a] = wall[a]
+        for q in ti.static(range(1, G)):  # far apart (a jump in the sort): their union would be wasteful
+            for a in ti.static(range(dim)):
+                several = several or ti.abs(Y[q, a] - Y[0, a]) > 2.0 * dx
+        S = ti.Vector([0.0] * G)
+        if several:
+            for q in ti.static(range(G)):
+                srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, False, x, m, idx[q], x[idx[q]], h, L,
+                                                                   dx, res, start)
+                S[q] = srho
+        elif walls != 0:
+            S = _group_density(dim, G, True, x, m, Y, U, Wl, h, dx, res, start)
+        else:
+            S = _group_density(dim, G, False, x, m, Y, U, Wl, h, dx, res, start)
+        for q in ti.static(range(G)):
+            if k * G + q < nb:
+                i = idx[q]
+                r_i = S[q] * inv_full
+                rho[i] = r_i
+                if r_i <= alpha_s and lvl[i] == 1:  # surface after all: the sums in a gather of its own
+                    srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, x[i], h, L, dx, res,
+                                                                       start)
+                    if sw > 0.0:
+                        _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
 
 
 @ti.kernel
@@ -509,23 +643,28 @@ class Sheets:
             self.nrm = ti.Vector.ndarray(d, ti.f32, cap)   # outward unit normal; valid where SURFACE is set
             self.near = ti.ndarray(ti.i32, cap)            # nearest real neighbour (−1: none gathered)
             self.near_d2 = ti.ndarray(ti.f32, cap)         # its squared distance (m²)
-            self.mark = ti.ndarray(ti.i32, cap)
+            self.mark = ti.ndarray(ti.i32, cap)            # removal marks; in `analyse`, the band marks
+            self.band = ti.ndarray(ti.i32, cap)            # the band's particle indices
             self.ccount = ti.ndarray(ti.i32, cap + 1)
             self.coff = ti.ndarray(ti.i32, cap + 2)
             self.kpar = ti.ndarray(ti.i32, cap)
             self.bsum = ti.ndarray(ti.i32, cap // 1024 + 2)
 
-    def analyse(self, p, cells) -> None:
-        """Eq. 12 density and Eq. 17–20 anisotropy and thin flags for every particle."""
+    def analyse(self, p, cells, exact: bool = False) -> None:
+        """Eq. 12 density and Eq. 17–20 anisotropy and thin flags for every particle. `exact`: no
+        particle keeps the coarse density (every one is gathered; for tests and references)."""
         self._ensure(p.capacity)
         g = self.grid
         a, b = (self.coarse, self.tmp) if self.dim == 3 else (self.tmp, self.coarse)  # the result in coarse
         _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, a, b)
         args = (self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start)
         _density(*args, self.coarse, g.res3, self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface,
-                 self.beta_thin, self.rho, self.nrm, self.near, self.near_d2, self.stats)
-        _anisotropy(*args, g.res3, self.dx, self.h, self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm,
-                    self.stats)
+                 self.beta_thin, self.rho, self.nrm, self.near, self.near_d2, self.stats, self.mark,
+                 1e30 if exact else SKIP_COARSE)
+        nb = _band_list(self.mark, p.n, self.band)
+        if nb:
+            _band_density(*args[:7], self.band, nb, cells.start, g.res3, self.dx, self.h, 1.0 / self.full,
+                          self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm, self.stats)
 
     def n_thin(self) -> int:
         return int(self.stats.to_numpy()[0])

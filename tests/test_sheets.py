@@ -199,30 +199,49 @@ def test_mass_is_exact_across_insertion_and_removal_and_runs_reproduce():
     assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["m"], b["m"])
 
 
-def test_skipped_particles_are_interior():
+def test_skipped_particles_are_interior_and_the_gathered_density_is_eq12():
     """The coarse cell density skips only particles well inside: none near the densities of sheets
-    (ρ < 0.6; a one-layer sheet reads ≈ 0.2), and almost none (< 0.2 %) at or below α_∂Ω."""
+    (ρ < 0.6; a one-layer sheet reads ≈ 0.2), and almost none (< 0.2 %) at or below α_∂Ω. The
+    gathered densities (fused, and the band's shared 4-particle gathers) match a plain
+    one-particle Eq. 12 gather away from the walls, and skipping changes no flag but those few."""
     import taichi_sheets.sheets as S
+    from taichi_sheets.density import Density
     sim = Simulation(load_scene("drop", dim=3), res=24)
     for f in range(4):   # the drop has hit the pool
         sim.step(1 / 48.0)
     sim.cells_sort.sort(sim.p)
-    old = S.SKIP_COARSE
-    try:
-        S.SKIP_COARSE = 1e9   # gather everyone: the exact density everywhere
-        sim.sheets.analyse(sim.p, sim.cells_sort)
-    finally:
-        S.SKIP_COARSE = old
-    rho = sim.sheets.rho.to_numpy()[: sim.p.n]
     d = sim.p.numpy()
-    co = sim.sheets.coarse.to_numpy()
-    I = np.clip(np.floor(d["x"] / sim.dx).astype(int), 0, np.array(sim.cells) - 1)
-    r = sim.cells
-    c = co[I[:, 0] + r[0] * I[:, 1] + r[0] * r[1] * I[:, 2]]
+    flags0 = d["flags"].copy()
+    sim.sheets.analyse(sim.p, sim.cells_sort, exact=True)   # everyone gathered: Eq. 12 everywhere
+    n = sim.p.n
+    rho = sim.sheets.rho.to_numpy()[:n].copy()
+    fl_exact = sim.p.flags.to_numpy()[:n].copy()
+    ref = Density(3, sim.dx).compute(sim.p, sim.cells_sort, sim.grid).to_numpy()[:n]  # no wall images
+    h = sim.sheets.h
+    away = np.all((d["x"] > h) & (d["x"] < np.array(sim.grid.size) - h), axis=1)
+    assert away.sum() > 1000
+    assert np.abs(rho[away] - ref[away]).max() < 1e-5
+    res = np.array(sim.cells)
+    co = sim.sheets.coarse.to_numpy()[: res.prod()].reshape(res[::-1])  # [z, y, x]
+    g = np.clip(d["x"] / sim.dx - 0.5, 0, res - 1)       # the kernel's multilinear read at x_i
+    base = np.minimum(np.floor(g).astype(int), res - 2)
+    fr = g - base
+    c = 0.0
+    for o in np.ndindex(2, 2, 2):
+        w = np.prod(np.where(np.array(o) == 1, fr, 1 - fr), axis=1)
+        J = base + np.array(o)
+        c = c + w * co[J[:, 2], J[:, 1], J[:, 0]]
     skipped = c >= S.SKIP_COARSE
     assert skipped.mean() > 0.2
     assert rho[skipped].min() > 0.6
-    assert np.mean(rho[skipped] <= sim.params.sheets.alpha_surface) < 2e-3
+    missed = skipped & (rho <= sim.params.sheets.alpha_surface)
+    assert missed.mean() < 2e-3
+    sim.p.flags.from_numpy(np.concatenate([flags0, sim.p.flags.to_numpy()[n:]]))
+    sim.sheets.analyse(sim.p, sim.cells_sort)
+    rho_n = sim.sheets.rho.to_numpy()[:n]
+    fl_n = sim.p.flags.to_numpy()[:n]
+    assert np.abs(rho_n[~skipped] - rho[~skipped]).max() < 1e-6
+    assert np.array_equal(fl_n[~missed], fl_exact[~missed])
 
 
 def _free_sheet(insert: bool, correction: bool = True, steps: int = 60):
@@ -284,3 +303,34 @@ def test_bad_sheet_parameters_name_themselves():
     prm = apply_overrides(SolverParams(), {"sheets.enabled": "false", "correction.enabled": "off"})
     assert prm.sheets.enabled is False and prm.correction.enabled is False
     assert dataclasses.asdict(prm)["sheets"]["beta_min"] == 0.8
+
+
+@pytest.mark.parametrize("dim,res", [(2, 48), (3, 24)])
+def test_p2g_after_the_sheet_stage_needs_no_second_sort(dim, res):
+    """The sheet stage moves particles (at most one radius, d0) and appends the inserted ones
+    without re-sorting: P2G then scatters the moved ones in wider slabs and the appended ones
+    after them. The grid it makes is the one a fresh sort gives (to round-off: the sums run in
+    another order)."""
+    from taichi_sheets import transfer
+    sim = _splash(dim=dim, res=res)
+    p, cs, g = sim.p, sim.cells_sort, sim.grid
+    for _ in range(16):  # frames, until the crown wall thins and takes insertions
+        sim.step(1 / 1000.0)
+        cs.sort(p, dead=sim._dead)
+        sim._dead = 0
+        n0 = p.n
+        x0 = p.x.to_numpy()[:n0].copy()
+        sim._preserve_sheets(0.5 * sim.dt_limit())
+        if p.n > n0:
+            break
+    assert p.n > n0, "no insertion to test"
+    moved = np.linalg.norm(p.x.to_numpy()[:n0] - x0, axis=1)
+    assert 0 < moved.max() <= sim.d0 * (1 + 1e-5)
+    transfer.p2g(p, cs, g, 1.4, False, moved=True, n_sorted=n0)
+    got = [a.to_numpy().copy() for a in (g.u, g.uw, g.cmass, g.rho)]
+    cs.sort(p, dead=sim._dead)
+    sim._dead = 0
+    transfer.p2g(p, cs, g, 1.4, False)
+    for a, b in zip(got, (g.u, g.uw, g.cmass, g.rho)):
+        b = b.to_numpy()
+        assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
