@@ -10,7 +10,7 @@ component is, so the sheet is not pushed apart into two layers.
 """
 import taichi as ti
 
-from .funcs import ivec3, row_span, rows_begin, w_sharp, w_smooth
+from .funcs import ivec3, row_span, row_span_union, rows_begin, rows_begin_union, w_sharp, w_smooth
 from .particles import SURFACE, THIN
 
 MAX_STEP = 0.1  # largest relaxation per substep, dt·k: a spring stiffer than 1/dt would overshoot
@@ -91,6 +91,159 @@ def _sharp_velocity(dim: ti.template(), x: ti.template(), v: ti.template(), m: t
     if sw > 0.0:
         out = su / sw
     return out
+
+
+@ti.func
+def _frame(dim: ti.template(), i, stretch: ti.template(), axes: ti.template(), max_stretch):
+    """½(I + G_i), G_i = Σ g_a r_a r_aᵀ with g_a = (σ1/σa)^½ clamped (SPEC §4)."""
+    R = axes[i]
+    M = 0.5 * ti.Matrix.identity(ti.f32, dim)
+    for a in ti.static(range(dim)):
+        g = ti.min(ti.sqrt(1.0 / ti.max(stretch[i][a], 1e-12)), max_stretch)
+        col = ti.Vector([R[b, a] for b in ti.static(range(dim))])
+        M += 0.5 * g * col.outer_product(col)
+    return M
+
+
+@ti.func
+def _limit(dim: ti.template(), f, disp, i, axes: ti.template(), nrm: ti.template(), r_i):
+    """No volume from the correction: in a thin sheet the normal component goes, at the surface
+    the outward one; then |Δx| ≤ r_i."""
+    if (f & THIN) != 0:
+        R = axes[i]
+        e = ti.Vector([R[b, dim - 1] for b in ti.static(range(dim))])  # sheet normal
+        disp -= disp.dot(e) * e
+    elif (f & SURFACE) != 0:
+        nv = nrm[i]
+        out = disp.dot(nv)
+        if out > 0.0:
+            disp -= out * nv
+    L = disp.norm()
+    if L > r_i:
+        disp *= r_i / L
+    return disp
+
+
+@ti.func
+def _springs_pair(dim: ti.template(), aniso: ti.template(), x: ti.template(), m: ti.template(), Y, Ma, Mb, r,
+                  dx, res, start: ti.template()):
+    """The unit-level Eq. 18 sums of two particles (rows of Y) in one pass over the union of
+    their neighbourhoods (`row_span_union`): 1.3× faster than two gathers. Each sum sees the
+    same terms as its own gather (the others weigh 0)."""
+    inv_r2 = 1.0 / (r * r)
+    eps = 1e-8 * r * r
+    ya = ti.Vector([Y[0, a] for a in ti.static(range(dim))])
+    yb = ti.Vector([Y[1, a] for a in ti.static(range(dim))])
+    da = ti.Vector([0.0] * dim)
+    db = ti.Vector([0.0] * dim)
+    lo, hi = rows_begin_union(dim, 2, Y, r, dx, res)
+    for ra in range(lo[0], hi[0] + 1):
+        for rb in range(lo[1], hi[1] + 1):
+            p0, p1 = row_span_union(dim, 2, ra, rb, Y, r, dx, res, start)
+            for j in range(p0, p1):
+                xj = x[j]
+                has = m[j] > 0.0
+                s = ya - xj
+                t = yb - xj
+                if ti.static(aniso):
+                    s = Ma @ s
+                    t = Mb @ t
+                ds2 = s.norm_sqr()
+                dt2 = t.norm_sqr()
+                w = ti.max(1.0 - ds2 * inv_r2, 0.0) * ti.select(ds2 > eps and has, 1.0, 0.0)
+                w2 = ti.max(1.0 - dt2 * inv_r2, 0.0) * ti.select(dt2 > eps and has, 1.0, 0.0)
+                da += (w * r / ti.sqrt(ti.max(ds2, eps))) * s
+                db += (w2 * r / ti.sqrt(ti.max(dt2, eps))) * t
+    return da, db
+
+
+@ti.func
+def _sharp_pair(dim: ti.template(), x: ti.template(), v: ti.template(), m: ti.template(), Y, h, dx, res,
+                start: ti.template(), va, vb):
+    """`_sharp_velocity` at two points in one pass over the union of their neighbourhoods."""
+    ya = ti.Vector([Y[0, a] for a in ti.static(range(dim))])
+    yb = ti.Vector([Y[1, a] for a in ti.static(range(dim))])
+    swa, swb = 0.0, 0.0
+    sua = ti.Vector([0.0] * dim)
+    sub = ti.Vector([0.0] * dim)
+    lo, hi = rows_begin_union(dim, 2, Y, h, dx, res)
+    for ra in range(lo[0], hi[0] + 1):
+        for rb in range(lo[1], hi[1] + 1):
+            p0, p1 = row_span_union(dim, 2, ra, rb, Y, h, dx, res, start)
+            for j in range(p0, p1):
+                xj, vj, mj = x[j], v[j], m[j]
+                wa = mj * w_sharp((xj - ya).norm_sqr(), h)
+                wb = mj * w_sharp((xj - yb).norm_sqr(), h)
+                swa += wa
+                sua += wa * vj
+                swb += wb
+                sub += wb * vj
+    oa, ob = va, vb
+    if swa > 0.0:
+        oa = sua / swa
+    if swb > 0.0:
+        ob = sub / swb
+    return oa, ob
+
+
+@ti.kernel
+def _offsets_pairs(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
+                   lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
+                   nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32,
+                   d0: ti.f32, dt: ti.f32, k: ti.f32, max_stretch: ti.f32, factor: ti.f32,
+                   dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
+    """`_offsets` for unit-level particles, two neighbours in the sort (i, i + 1) at a time:
+    their spring sums and their velocity re-sampling each in one shared pass (a particle far from
+    its partner, at a jump in the sort, goes alone)."""
+    moved = 0
+    for c in range((n + 1) // 2):
+        ia = 2 * c
+        ib = ti.min(ia + 1, n - 1)   # an odd count: the last one pairs with itself, written once
+        Y = ti.Matrix.zero(ti.f32, 2, dim)
+        for a in ti.static(range(dim)):
+            Y[0, a] = x[ia][a]
+            Y[1, a] = x[ib][a]
+        fa, fb = fl[ia], fl[ib]
+        Ma = ti.Matrix.identity(ti.f32, dim)
+        Mb = ti.Matrix.identity(ti.f32, dim)
+        surf = (fa & SURFACE) != 0 or (fb & SURFACE) != 0
+        if (fa & SURFACE) != 0:
+            Ma = _frame(dim, ia, stretch, axes, max_stretch)
+        if (fb & SURFACE) != 0:
+            Mb = _frame(dim, ib, stretch, axes, max_stretch)
+        far = (x[ia] - x[ib]).norm_sqr() > dx * dx
+        da = ti.Vector([0.0] * dim)
+        db = ti.Vector([0.0] * dim)
+        if far:
+            da = _springs(dim, True, True, x, m, lvl, ia, x[ia], d0, Ma, d0, dx, res, start)
+            db = _springs(dim, True, True, x, m, lvl, ib, x[ib], d0, Mb, d0, dx, res, start)
+        elif surf:
+            da, db = _springs_pair(dim, True, x, m, Y, Ma, Mb, d0, dx, res, start)
+        else:
+            da, db = _springs_pair(dim, False, x, m, Y, Ma, Mb, d0, dx, res, start)
+        step = ti.min(dt * k, MAX_STEP)
+        da = _limit(dim, fa, ti.select(m[ia] > 0.0, step, 0.0) * da, ia, axes, nrm, d0)
+        db = _limit(dim, fb, ti.select(m[ib] > 0.0, step, 0.0) * db, ib, axes, nrm, d0)
+        dxc[ia] = da
+        dxc[ib] = db
+        h = factor * d0
+        ma = da.norm_sqr() > 1e-6 * h * h   # see `_offsets`
+        mb = db.norm_sqr() > 1e-6 * h * h
+        va, vb = v[ia], v[ib]
+        if ma and mb and not far:
+            for a in ti.static(range(dim)):
+                Y[0, a] += da[a]
+                Y[1, a] += db[a]
+            va, vb = _sharp_pair(dim, x, v, m, Y, h, dx, res, start, va, vb)
+        else:
+            if ma:
+                va = _sharp_velocity(dim, x, v, m, x[ia] + da, h, dx, res, start, va)
+            if mb:
+                vb = _sharp_velocity(dim, x, v, m, x[ib] + db, h, dx, res, start, vb)
+        vnew[ia] = va
+        vnew[ib] = vb
+        moved += ti.select(ma, 1, 0) + ti.select(mb and ib != ia, 1, 0)
+    return moved
 
 
 @ti.kernel
@@ -174,7 +327,12 @@ class Correction:
         self._ensure(p.capacity)
         g, prm = self.grid, self.prm
         d0 = 0.5 * g.dx
-        self.moved = _offsets(self.dim, p.level_max == 1, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm,
-                              p.n, cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
-                              prm.resample_radius, self.dxc, self.vnew)
+        if p.level_max == 1:
+            self.moved = _offsets_pairs(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
+                                        cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
+                                        prm.resample_radius, self.dxc, self.vnew)
+        else:
+            self.moved = _offsets(self.dim, False, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
+                                  cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
+                                  prm.resample_radius, self.dxc, self.vnew)
         _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)

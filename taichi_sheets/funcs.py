@@ -224,3 +224,32 @@ def row_span(dim: ti.template(), r1, r2, y, h, dx, res, start: ti.template()):
             p0 = start[row + a]
             p1 = start[row + e + 1]
     return p0, p1
+
+
+@ti.func
+def rows_begin_union(dim: ti.template(), G: ti.template(), Y, h, dx, res):
+    """`rows_begin` for the union of G balls of radius h around the rows of Y (G × dim)."""
+    y0 = ti.Vector([Y[0, a] for a in ti.static(range(dim))])
+    lo, hi = rows_begin(dim, y0, h, dx, res)
+    for q in ti.static(range(1, G)):
+        yq = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
+        l2, h2 = rows_begin(dim, yq, h, dx, res)
+        lo = ti.min(lo, l2)
+        hi = ti.max(hi, h2)
+    return lo, hi
+
+
+@ti.func
+def row_span_union(dim: ti.template(), G: ti.template(), r1, r2, Y, h, dx, res, start: ti.template()):
+    """The particle range covering row (·, r1, r2) for all G centres: each centre's ball-clipped
+    span, merged (for centres that are neighbours in the sort the spans overlap). A gather for
+    several centres at once shares each visited particle's load and each row's setup; the
+    particles outside a centre's ball only add zero weights."""
+    p0, p1 = 1 << 30, 0
+    for q in ti.static(range(G)):
+        y = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
+        a0, a1 = row_span(dim, r1, r2, y, h, dx, res, start)
+        if a1 > a0:
+            p0 = ti.min(p0, a0)
+            p1 = ti.max(p1, a1)
+    return p0, ti.max(p1, p0)

@@ -8,7 +8,7 @@ substep, particle), so one seed reproduces a run bit for bit.
 import numpy as np
 import taichi as ti
 
-from .funcs import hash01, ivec3, lin, row_span, rows_begin, sym_eig
+from .funcs import hash01, ivec3, lin, row_span, row_span_union, rows_begin, rows_begin_union, sym_eig
 from .grid import full_lattice_density
 from .neighbors import CellSort, _exclusive_scan
 from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
@@ -298,39 +298,18 @@ def _band_list(band: ti.types.ndarray(), n: ti.i32, lst: ti.types.ndarray()) -> 
 
 
 @ti.func
-def _union_span(dim: ti.template(), G: ti.template(), r1, r2, Y, h, dx, res, start: ti.template()):
-    """The particle range covering row (·, r1, r2) for all G centres Y[q]: each centre's
-    ball-clipped span, merged (they are neighbours in the sort, so the spans overlap)."""
-    p0, p1 = 1 << 30, 0
-    for q in ti.static(range(G)):
-        y = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
-        a0, a1 = row_span(dim, r1, r2, y, h, dx, res, start)
-        if a1 > a0:
-            p0 = ti.min(p0, a0)
-            p1 = ti.max(p1, a1)
-    return p0, ti.max(p1, p0)
-
-
-@ti.func
 def _group_density(dim: ti.template(), G: ti.template(), mirror: ti.template(), x: ti.template(),
                    m: ti.template(), Y, U, Wl, h, dx, res, start: ti.template()):
-    """Eq. 12 for G centres in one pass over the union of their neighbourhoods: a visited
-    particle's load and a row's setup are shared by the group (G = 4 is 2.2× faster per centre
-    than one gather each, measured on a crown frame; the extra particles only add zero weights).
+    """Eq. 12 for G centres in one pass over the union of their neighbourhoods (`row_span_union`;
+    G = 4 is 2.2× faster per centre than one gather each, measured on a crown frame).
     With `mirror` each centre adds the images across its one nearby wall (U[q]: that axis, 0
     without a wall; Wl[q]: the plane)."""
     inv_h2 = 1.0 / (h * h)
     S = ti.Vector([0.0] * G)
-    y0 = ti.Vector([Y[0, a] for a in ti.static(range(dim))])
-    lo, hi = rows_begin(dim, y0, h, dx, res)
-    for q in ti.static(range(1, G)):
-        yq = ti.Vector([Y[q, a] for a in ti.static(range(dim))])
-        l2, h2 = rows_begin(dim, yq, h, dx, res)
-        lo = ti.min(lo, l2)
-        hi = ti.max(hi, h2)
+    lo, hi = rows_begin_union(dim, G, Y, h, dx, res)
     for ra in range(lo[0], hi[0] + 1):
         for rb in range(lo[1], hi[1] + 1):
-            p0, p1 = _union_span(dim, G, ra, rb, Y, h, dx, res, start)
+            p0, p1 = row_span_union(dim, G, ra, rb, Y, h, dx, res, start)
             img = False
             if ti.static(mirror):
                 for q in ti.static(range(G)):
