@@ -10,7 +10,7 @@ import taichi as ti
 
 from .funcs import hash01, ivec3, lin, row_span, row_span_union, rows_begin, rows_begin_union, sym_eig
 from .grid import full_lattice_density
-from .neighbors import CellSort, _exclusive_scan
+from .neighbors import CellSort
 from .particles import DEAD, INSERTED, SURFACE, THIN, TRANSIENT, Particles
 
 SKIP_COARSE = 0.8      # coarse density above which a particle is interior (see _coarse_density)
@@ -268,6 +268,8 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
         b = 0
         if (f & INSERTED) != 0:  # inserted where a sheet was thin: nearly always surface
             srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, True, True, x, m, i, xi, h, L, dx, res, start)
+            near[i] = best          # for the removal test (Eq. 24), which reads it for inserted ones only
+            near_d2[i] = best_d2
             r_i = srho * inv_full
             if r_i <= alpha_s and sw > 0.0:
                 _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
@@ -280,8 +282,6 @@ def _density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
             b = 1  # Eq. 12 in `_band_density`
         band[i] = b
         rho[i] = r_i
-        near[i] = best
-        near_d2[i] = best_d2
 
 
 @ti.kernel
@@ -434,16 +434,19 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                 cprio: ti.types.ndarray(), cpi: ti.types.ndarray(), cpj: ti.types.ndarray()):
     """Alg. 1 candidates: pairs (i thin, j any unit neighbour) at β_min·d0 < r < β_max·d0 that
     separate, (x_j − x_i)·(u_j − u_i) > 0, with an empty midpoint (Eq. 23). A pair of two thin
-    particles is counted once (from the lower index). First pass counts per particle, second
-    writes at prefix-scanned offsets: a deterministic order with no atomics."""
-    for i in range(n):
+    particles is counted once (from the lower index). The first pass counts per particle; the
+    second (`write`) runs over the few particles `_cand_list` found with candidates (n of them,
+    indices in ccount) and writes at their offsets: a deterministic order with no atomics."""
+    for t in range(n):
+        i = t
         k = 0
         go = (fl[i] & THIN) != 0 and _eligible(fl, m, lvl, i, min_mass)
         if ti.static(write):
-            go = ccount[i] > 0  # the counting pass found some
+            i = ccount[t]
+            go = True
         if go:
             xi, vi = x[i], v[i]
-            last = i  # the last blocker found (i never blocks: its pairs are ≥ 2·β_min·d0 long)
+            last, last2 = i, i  # the last two blockers found (i never blocks: its pairs are ≥ 2·β_min·d0 long)
             lo, hi = rows_begin(dim, xi, dmax, dx, res)
             for ra in range(lo[0], hi[0] + 1):
                 for rb in range(lo[1], hi[1] + 1):
@@ -464,6 +467,8 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                                 ok = False
                             elif (x[last] - mid).norm_sqr() < dmin * dmin and m[last] > 0.0:
                                 ok = False  # the previous midpoint's blocker blocks this one too
+                            elif (x[last2] - mid).norm_sqr() < dmin * dmin and m[last2] > 0.0:
+                                ok = False
                             else:  # Eq. 23: no particle within β_min·d0 of the midpoint
                                 lo2, hi2 = rows_begin(dim, mid, dmin, dx, res)
                                 for sa in range(lo2[0], hi2[0] + 1):
@@ -472,6 +477,7 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                                         for q in range(q0, q1):
                                             if m[q] > 0.0 and (x[q] - mid).norm_sqr() < dmin * dmin:
                                                 ok = False
+                                                last2 = last
                                                 last = q
                                                 break
                                         if not ok:
@@ -480,7 +486,7 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                                         break
                         if ok:
                             if ti.static(write):
-                                s = coff[i] + k
+                                s = coff[t] + k
                                 cx[s] = xi + 0.5 * d
                                 cv[s] = 0.5 * (vi + v[j])
                                 cprio[s] = 0.5 * (rho[i] + rho[j])  # lowest density first (Eq. 21)
@@ -489,6 +495,26 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
                             k += 1
         if ti.static(not write):
             ccount[i] = k
+
+
+@ti.kernel
+def _cand_list(ccount: ti.types.ndarray(), n: ti.i32, coff: ti.types.ndarray(), stats: ti.types.ndarray()) -> ti.i32:
+    """The particles with candidates (a few hundred of ~10⁵), in index order, and their output
+    offsets: one serial pass in place of a parallel scan and a second pass over every particle.
+    On return ccount[0:k] holds their indices, coff[0:k] the offsets (k in stats[1]); returns the
+    candidate total."""
+    k = 0
+    total = 0
+    ti.loop_config(serialize=True)
+    for i in range(n):
+        c = ccount[i]
+        if c > 0:
+            ccount[k] = i  # k ≤ i: overwrites only counts already read
+            coff[k] = total
+            total += c
+            k += 1
+    stats[1] = k
+    return total
 
 
 @ti.func
@@ -627,7 +653,6 @@ class Sheets:
             self.ccount = ti.ndarray(ti.i32, cap + 1)
             self.coff = ti.ndarray(ti.i32, cap + 2)
             self.kpar = ti.ndarray(ti.i32, cap)
-            self.bsum = ti.ndarray(ti.i32, cap // 1024 + 2)
 
     def analyse(self, p, cells, exact: bool = False) -> None:
         """Eq. 12 density and Eq. 17–20 anisotropy and thin flags for every particle. `exact`: no
@@ -664,12 +689,13 @@ class Sheets:
         common = (p.x, p.v, p.m, p.level, p.flags, p.n, self.rho, cells.start, g.solid_cell, g.res3, self.dx,
                   dmin, dmax, prm.min_mass, self.ccount, self.coff)
         _candidates(d, False, *common, c.x, c.v, c.m, c.level, c.flags)
-        _exclusive_scan(self.ccount, self.coff, self.bsum, p.n)
-        nc = int(self.coff[p.n])
+        nc = _cand_list(self.ccount, p.n, self.coff, self.stats)
         self.cand.n = 0
         if nc == 0:
             return 0
         c.reserve(nc)
+        k = int(self.stats[1])
+        common = common[:5] + (k,) + common[6:]
         _candidates(d, True, *common, c.x, c.v, c.m, c.level, c.flags)
         c.n = nc
         brute = nc <= BRUTE_CANDIDATES
