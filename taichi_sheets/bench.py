@@ -303,5 +303,8 @@ def main(args) -> None:
         render(out, arch, (24, 32) if args.quick else (24, 32, 48))
     elif args.what == "sheets":
         sheets(out, args.res, args.frames, arch, scene_name=args.scene or "sheet")
+    elif args.what == "compare":
+        from .abtest import compare
+        compare(out, args.rev, args.res, args.substeps, scene_name=args.scene or "crown")
     else:
         breakdown(out, args.res, arch, scene_name=args.scene or "drop")

@@ -2,6 +2,8 @@
 never in tests)."""
 import json
 
+import pytest
+
 from taichi_sheets import bench
 
 
@@ -15,3 +17,18 @@ def test_breakdown_reports_every_substep_and_the_sheet_share(tmp_path):
     assert sum(stages.values()) <= 1.05 * saved["substep_s"]
     assert 0.0 < saved["sheet_stages_share"] < 1.0 and 0.0 < saved["sheet_stages_share_median"] < 1.0
     assert res["sheet_stages_share"] == saved["sheet_stages_share"]
+
+
+@pytest.mark.slow
+def test_compare_runs_another_revision_beside_this_tree(tmp_path):
+    """`bench compare`: the revision is exported under another name and both step the same state,
+    interleaved (here HEAD against the tree: the same code unless the tree has changes)."""
+    from taichi_sheets.abtest import compare
+    res = compare(tmp_path, "HEAD", 16, substeps=2, scene_name="crown")
+    saved = json.loads((tmp_path / "compare_HEAD_crown_16.json").read_text())
+    assert set(saved["versions"]) == {"this", "HEAD"}
+    for v in saved["versions"].values():
+        assert len(v["substep_s"]) == 2 and 0.0 < v["share"] < 1.0
+    assert 0.0 < res["ratio_substep"] < 10.0 and 0.0 < res["ratio_sheet"] < 10.0
+    import sys
+    assert not any(m.startswith("taichi_sheets_ref") for m in sys.modules)  # nothing left behind

@@ -1,0 +1,109 @@
+"""`taichi-sheets bench compare REV`: this working tree against another git revision, in one
+process, their substeps interleaved.
+
+The shared 2-core machine this project is developed on slows down by up to 1.5× for minutes at
+a time, all stages alike, so two runs one after the other cannot resolve a 10 % change. Here the
+revision's package is exported (`git archive`) under another name, both versions step the same
+saved state, and their substeps alternate (ABBA…): both see the same machine. Reported: each
+version's mean and median substep and thin-sheet share, and the median of the paired ratios.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REF = "taichi_sheets_ref"
+
+
+def _export(rev: str, root: Path, into: Path) -> None:
+    """The package at `rev` (with its demos, mapped into it as pyproject does) as `REF`."""
+    try:
+        tar = subprocess.run(["git", "-C", str(root), "archive", rev, "taichi_sheets", "demos"],
+                             check=True, capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        err = getattr(e, "stderr", b"") or b""
+        raise SystemExit(f"bench compare: cannot export revision {rev!r} from {root}: "
+                         f"{err.decode(errors='replace').strip() or e}") from None
+    tmp = into / "x"
+    tmp.mkdir()
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    shutil.move(str(tmp / "taichi_sheets"), str(into / REF))
+    if (tmp / "demos").is_dir() and not (into / REF / "demos").exists():
+        shutil.move(str(tmp / "demos"), str(into / REF / "demos"))
+
+
+def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name: str = "crown") -> dict:
+    import taichi as ti
+
+    from . import backend
+    from .bench import SHEET_STAGES, _machine
+    from .scenes import load_scene
+    from .solver import Simulation
+    root = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as d:
+        _export(rev, root, Path(d))
+        sys.path.insert(0, d)
+        try:
+            ref_backend = importlib.import_module(f"{REF}.backend")
+            ref_backend._current = backend.current()      # one Taichi runtime for both
+            RefSimulation = importlib.import_module(f"{REF}.solver").Simulation
+            scene = load_scene(scene_name, 3)
+            warm = Simulation(scene, res=res_cells)
+            warm.step(4.0 / scene.fps if scene_name == "crown" else 0.01)   # the crown's wall is up
+            state = warm.state()
+            sims = {"this": Simulation(scene, res=res_cells), rev: RefSimulation(scene, res=res_cells)}
+            dt = 0.5 * warm.dt_limit()
+            for s in sims.values():                       # compile both, then the same start
+                s.load_state(state)
+                s.substep(dt)
+                s.load_state(state)
+                s.profile = True
+            rows = {k: [] for k in sims}
+            for it in range(substeps):
+                order = list(sims) if it % 2 == 0 else list(sims)[::-1]
+                for k in order:
+                    s = sims[k]
+                    before = dict(s.timers)
+                    ti.sync()
+                    t0 = time.perf_counter()
+                    s.substep(dt)
+                    ti.sync()
+                    total = time.perf_counter() - t0
+                    st = {q: s.timers[q] - before[q] for q in s.timers}
+                    rows[k].append(dict(total=total, sheet=sum(st.get(q, 0.0) for q in SHEET_STAGES), stages=st))
+        finally:
+            sys.path.remove(d)
+            for name in [m for m in sys.modules if m == REF or m.startswith(REF + ".")]:
+                del sys.modules[name]
+    res = {"benchmark": "compare_versions", "machine": _machine(backend.current()), "scene": scene_name,
+           "res": res_cells, "substeps": substeps, "reference": rev, "versions": {}}
+    print(f"\n{scene_name} at {res_cells} cells, {substeps} substeps each, interleaved; this tree vs {rev}")
+    print(f"  {'version':14s} {'substep mean':>12s} {'median':>8s} {'sheet mean':>10s} {'median':>8s} "
+          f"{'share':>7s} {'median share':>12s}")
+    for k, r in rows.items():
+        tot = np.array([q["total"] for q in r])
+        sh = np.array([q["sheet"] for q in r])
+        med = {q: float(np.median([x["stages"][q] for x in r])) for q in r[0]["stages"]}
+        res["versions"][k] = dict(substep_s=tot.tolist(), sheet_s=sh.tolist(), stages_median_s=med,
+                                  share=float(sh.mean() / tot.mean()), share_median=float(np.median(sh / tot)))
+        print(f"  {k[:14]:14s} {1000 * tot.mean():9.1f} ms {1000 * np.median(tot):5.1f} ms {1000 * sh.mean():7.1f} ms "
+              f"{1000 * np.median(sh):5.1f} ms {100 * sh.mean() / tot.mean():6.1f} % {100 * np.median(sh / tot):10.1f} %")
+    a, b = rows["this"], rows[rev]
+    res["ratio_substep"] = float(np.median([x["total"] / y["total"] for x, y in zip(a, b)]))
+    res["ratio_sheet"] = float(np.median([x["sheet"] / y["sheet"] for x, y in zip(a, b)]))
+    print(f"  this / {rev}, median of paired substeps: whole substep {res['ratio_substep']:.3f}, "
+          f"thin-sheet stages {res['ratio_sheet']:.3f}")
+    out.mkdir(parents=True, exist_ok=True)
+    safe = "".join(c if c.isalnum() else "_" for c in rev)
+    path = out / f"compare_{safe}_{scene_name}_{res_cells}.json"
+    path.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {path}")
+    return res
