@@ -262,29 +262,12 @@ def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), v: 
         disp = ti.Vector([0.0] * dim)
         if m[i] > 0.0:
             if (f & SURFACE) != 0:  # only surface particles have a stretched frame (else G = I)
-                R = axes[i]
-                M = 0.5 * ti.Matrix.identity(ti.f32, dim)      # ½(I + G_i), G_i = Σ g_a r_a r_aᵀ
-                for a in ti.static(range(dim)):
-                    g = ti.min(ti.sqrt(1.0 / ti.max(stretch[i][a], 1e-12)), max_stretch)
-                    col = ti.Vector([R[b, a] for b in ti.static(range(dim))])
-                    M += 0.5 * g * col.outer_product(col)
-                disp = _springs(dim, unit, True, x, m, lvl, i, xi, r_i, M, d0, dx, res, start)
+                disp = _springs(dim, unit, True, x, m, lvl, i, xi, r_i, _frame(dim, i, stretch, axes, max_stretch), d0,
+                                dx, res, start)
             else:
                 disp = _springs(dim, unit, False, x, m, lvl, i, xi, r_i, ti.Matrix.identity(ti.f32, dim), d0, dx, res,
                                 start)
-        disp *= ti.min(dt * k, MAX_STEP)
-        if (f & THIN) != 0:
-            R = axes[i]
-            e = ti.Vector([R[b, dim - 1] for b in ti.static(range(dim))])  # sheet normal
-            disp -= disp.dot(e) * e
-        elif (f & SURFACE) != 0:
-            nv = nrm[i]
-            out = disp.dot(nv)
-            if out > 0.0:
-                disp -= out * nv
-        L = disp.norm()
-        if L > r_i:
-            disp *= r_i / L
+        disp = _limit(dim, f, disp * ti.min(dt * k, MAX_STEP), i, axes, nrm, r_i)
         dxc[i] = disp
         vi = v[i]
         h = factor * r_i
