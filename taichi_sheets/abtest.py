@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ConfigError
+
 REF = "taichi_sheets_ref"
 
 
@@ -30,8 +32,8 @@ def _export(rev: str, root: Path, into: Path) -> None:
                              check=True, capture_output=True).stdout
     except (OSError, subprocess.CalledProcessError) as e:
         err = getattr(e, "stderr", b"") or b""
-        raise SystemExit(f"bench compare: cannot export revision {rev!r} from {root}: "
-                         f"{err.decode(errors='replace').strip() or e}") from None
+        raise ConfigError(f"--rev {rev!r}: cannot export that revision from {root} (a commit, tag or branch of "
+                          f"this git checkout is valid): {err.decode(errors='replace').strip() or e}") from None
     tmp = into / "x"
     tmp.mkdir()
     subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
@@ -42,6 +44,10 @@ def _export(rev: str, root: Path, into: Path) -> None:
 
 def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name: str = "crown") -> dict:
     import taichi as ti
+    if not 2 <= substeps <= 1000:
+        raise ConfigError(f"--substeps {substeps} is out of range: valid range [2, 1000] substeps per version")
+    if scene_name not in ("crown", "drop"):
+        raise ConfigError(f"--scene {scene_name!r}: bench compare runs crown or drop")
 
     from . import backend
     from .bench import SHEET_STAGES, _machine

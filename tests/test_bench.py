@@ -32,3 +32,12 @@ def test_compare_runs_another_revision_beside_this_tree(tmp_path):
     assert 0.0 < res["ratio_substep"] < 10.0 and 0.0 < res["ratio_sheet"] < 10.0
     import sys
     assert not any(m.startswith("taichi_sheets_ref") for m in sys.modules)  # nothing left behind
+
+
+def test_compare_names_a_bad_revision_or_substep_count(tmp_path):
+    from taichi_sheets.abtest import compare
+    from taichi_sheets.errors import ConfigError
+    with pytest.raises(ConfigError, match="--rev 'no-such-rev'"):
+        compare(tmp_path, "no-such-rev", 16, substeps=2)
+    with pytest.raises(ConfigError, match=r"--substeps 1 .*\[2, 1000\]"):
+        compare(tmp_path, "HEAD", 16, substeps=1)
