@@ -247,13 +247,14 @@ def _offsets_pairs(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarra
 
 
 @ti.kernel
-def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
-             m: ti.types.ndarray(), lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(),
+def _offsets(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
+             lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(),
              axes: ti.types.ndarray(), nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3,
              dx: ti.f32, d0: ti.f32, dt: ti.f32, k: ti.f32, max_stretch: ti.f32, factor: ti.f32,
              dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
     """Each particle's Eq. 18 displacement and its velocity re-sampled at the moved position, both
-    from the unmoved snapshot (nothing moves before `_apply`), so one pass does both."""
+    from the unmoved snapshot (nothing moves before `_apply`), so one pass does both. For any
+    levels (merged particles); all-unit runs take `_offsets_pairs`."""
     moved = 0
     for i in range(n):
         xi = x[i]
@@ -262,10 +263,10 @@ def _offsets(dim: ti.template(), unit: ti.template(), x: ti.types.ndarray(), v: 
         disp = ti.Vector([0.0] * dim)
         if m[i] > 0.0:
             if (f & SURFACE) != 0:  # only surface particles have a stretched frame (else G = I)
-                disp = _springs(dim, unit, True, x, m, lvl, i, xi, r_i, _frame(dim, i, stretch, axes, max_stretch), d0,
+                disp = _springs(dim, False, True, x, m, lvl, i, xi, r_i, _frame(dim, i, stretch, axes, max_stretch), d0,
                                 dx, res, start)
             else:
-                disp = _springs(dim, unit, False, x, m, lvl, i, xi, r_i, ti.Matrix.identity(ti.f32, dim), d0, dx, res,
+                disp = _springs(dim, False, False, x, m, lvl, i, xi, r_i, ti.Matrix.identity(ti.f32, dim), d0, dx, res,
                                 start)
         disp = _limit(dim, f, disp * ti.min(dt * k, MAX_STEP), i, axes, nrm, r_i)
         dxc[i] = disp
@@ -315,7 +316,7 @@ class Correction:
                                         cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
                                         prm.resample_radius, self.dxc, self.vnew)
         else:
-            self.moved = _offsets(self.dim, False, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
+            self.moved = _offsets(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
                                   cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
                                   prm.resample_radius, self.dxc, self.vnew)
         _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)

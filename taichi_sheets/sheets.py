@@ -440,10 +440,11 @@ def _candidates(dim: ti.template(), write: ti.template(), x: ti.types.ndarray(),
     for t in range(n):
         i = t
         k = 0
-        go = (fl[i] & THIN) != 0 and _eligible(fl, m, lvl, i, min_mass)
+        go = True
         if ti.static(write):
-            i = ccount[t]
-            go = True
+            i = ccount[t]  # a particle the counting pass found candidates for
+        else:
+            go = (fl[i] & THIN) != 0 and _eligible(fl, m, lvl, i, min_mass)
         if go:
             xi, vi = x[i], v[i]
             last, last2 = i, i  # the last two blockers found (i never blocks: its pairs are ≥ 2·β_min·d0 long)
