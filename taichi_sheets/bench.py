@@ -35,7 +35,7 @@ def dam_break(out: Path, quick: bool, arch: str) -> dict:
                          T=r["T"], Z=r["Z"], err_ref=e["err_ref"], dev_exp=e["dev_exp"],
                          max_abs_err_ref=max(abs(v) for v in e["err_ref"])))
     res = {"benchmark": "dam_break_2d", "machine": _machine(arch), "rows": rows,
-           "reference": "shared/reference/dam_break_sph_reference.csv (PySPH EDAC); experiment: Martin & Moyce 1952"}
+           "reference": "taichi_sheets/reference/dam_break_sph_reference.csv (PySPH EDAC); experiment: Martin & Moyce 1952"}
     print(f"\n2D dam break (a × 2a column, 5a tank), front Z = x/a at T = t·sqrt(2g/a); backend {arch}")
     print(f"{'cells/a':>7} {'particles':>9} {'wall s/sim s':>12} {'p-substeps/s':>12}  "
           f"{'err vs SPH at T=1,2,3':>24}  {'vs Martin&Moyce T=1,2,3':>26}")

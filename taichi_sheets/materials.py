@@ -1,4 +1,4 @@
-"""Liquid presets in SI units (SPEC §6; `shared/reference/materials.csv` gives the sources)."""
+"""Liquid presets in SI units (sources: `taichi_sheets/reference/materials.csv`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,33 +1,18 @@
-"""Validation cases against references no one here wrote (`shared/reference/`)."""
+"""Validation cases against references no one here wrote (`taichi_sheets/reference/`)."""
 from __future__ import annotations
 
 import math
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 
+from . import reference
 from .config import SolverParams
 
 
-def reference_dir() -> Path:
-    """`shared/reference` beside the checkout (or $TAICHI_SHEETS_REFERENCE)."""
-    env = os.environ.get("TAICHI_SHEETS_REFERENCE")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parent.parent
-    for cand in (here / "shared" / "reference", here.parent / "shared" / "reference"):
-        if cand.is_dir():
-            return cand
-    raise FileNotFoundError("shared/reference not found beside the checkout; set TAICHI_SHEETS_REFERENCE")
-
-
 def load_csv(name: str) -> dict[str, np.ndarray]:
-    lines = [l for l in (reference_dir() / name).read_text().splitlines() if l and not l.startswith("#")]
-    head = lines[0].split(",")
-    data = np.array([[float(v) for v in l.split(",")] for l in lines[1:]])
-    return {h: data[:, i] for i, h in enumerate(head)}
+    """A reference table shipped in the package (see `taichi_sheets.reference`)."""
+    return reference.load(name)
 
 
 def dam_break_front(cells_per_a: int, T_values=(1.0, 1.5, 2.0, 2.5, 3.0), dim: int = 2, length: float = 5.0,
