@@ -13,13 +13,12 @@ with equal sweeps before and after, so the V-cycle is a fixed symmetric operator
 All levels live in one flat array (per-level offsets), so kernels compile once, not per level.
 """
 
-import math
-
 import numpy as np
 import taichi as ti
 
 from .funcs import inside, ivec3, lin, ncells, unit, unlin
 from .grid import AIR, LIQUID, SOLID
+from .linsolve import PCG
 
 BLOCK = 1024
 PARALLEL_CELLS = 60_000  # below this a level's loops run serially (CPU)
@@ -304,23 +303,10 @@ def _mg_coarsen(dim: ti.template(), offf: ti.i32, resf: ivec3, offc: ti.i32, res
         wlo[offc + c] = wl
 
 
-# --- CG vector operations on the finest level (f64) ------------------------------------------
+# --- the multigrid preconditioner and the operator as callbacks of linsolve.PCG -----------------
 @ti.kernel
-def _cg_start(par: ti.template(), b: ti.types.ndarray(), q: ti.types.ndarray(), r: ti.types.ndarray(), mb: ti.types.ndarray(),
-              nc: ti.i32) -> ti.f64:
-    out = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=not par)
-    for c in range(nc):
-        q[c] = 0.0
-        r[c] = b[c]
-        mb[c] = ti.cast(b[c], ti.f32)
-        ti.atomic_max(out, ti.abs(b[c]))
-    return out
-
-
-@ti.kernel
-def _cg_precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndarray(), r: ti.types.ndarray(), nc: ti.i32,
-                    part: ti.types.ndarray()) -> ti.f64:
+def _precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndarray(), r: ti.types.ndarray(), nc: ti.i32,
+                 part: ti.types.ndarray()) -> ti.f64:
     """z ← M⁻¹r (from the V-cycle's result) and return r·z."""
     nb = (nc + BLOCK - 1) // BLOCK
     ti.loop_config(serialize=not par)
@@ -338,9 +324,9 @@ def _cg_precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndar
 
 
 @ti.kernel
-def _cg_apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
-                  wlo: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(), nc: ti.i32,
-                  part: ti.types.ndarray()) -> ti.f64:
+def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
+               wlo: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(), nc: ti.i32,
+               part: ti.types.ndarray()) -> ti.f64:
     """As ← A s and return s·As."""
     nb = (nc + BLOCK - 1) // BLOCK
     ti.loop_config(serialize=not par)
@@ -368,27 +354,6 @@ def _cg_apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.
     return tot
 
 
-@ti.kernel
-def _cg_step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(),
-             mb: ti.types.ndarray(), alpha: ti.f64, nc: ti.i32) -> ti.f64:
-    """q += α s, r −= α As (and r into the preconditioner's input); return max|r|."""
-    out = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=not par)
-    for c in range(nc):
-        q[c] += alpha * s[c]
-        r[c] -= alpha * As[c]
-        mb[c] = ti.cast(r[c], ti.f32)
-        ti.atomic_max(out, ti.abs(r[c]))
-    return out
-
-
-@ti.kernel
-def _cg_direction(par: ti.template(), s: ti.types.ndarray(), z: ti.types.ndarray(), beta: ti.f64, nc: ti.i32):
-    ti.loop_config(serialize=not par)
-    for c in range(nc):
-        s[c] = z[c] + beta * s[c]
-
-
 class PressureSolver:
     def __init__(self, grid, params, atomic_backend: bool = False):
         self.grid, self.params = grid, params
@@ -411,12 +376,10 @@ class PressureSolver:
         self.mx = ti.ndarray(ti.f32, total)      # V-cycle solution / correction
         self.mb = ti.ndarray(ti.f32, total)      # V-cycle right-hand side
         self.mr = ti.ndarray(ti.f32, total)      # V-cycle residual
-        self.q = ti.ndarray(ti.f64, nc)          # pressure unknown q = p·dt/(ρΔx), m/s
-        self.b = ti.ndarray(ti.f64, nc)
-        self.r = ti.ndarray(ti.f64, nc)
-        self.z = ti.ndarray(ti.f64, nc)
-        self.s = ti.ndarray(ti.f64, nc)
-        self.As = ti.ndarray(ti.f64, nc)
+        # CG on the finest level; its f32 residual copy is the V-cycle's input (mb's level 0)
+        self.cg = PCG(nc, r32=self.mb, parallel=self._par(0))
+        self.q = self.cg.q                       # pressure unknown q = p·dt/(ρΔx), m/s
+        self.b = self.cg.b
         self.part = ti.ndarray(ti.f64, total // BLOCK + 2)
         self._umax = ti.ndarray(ti.f32, 1)
         # PI volume controller state (SPEC §1.9)
@@ -495,26 +458,18 @@ class PressureSolver:
             _mg_up(self.dim, self._par(l), nu, of, rf, oc, rc, *arrays, om)
 
     def solve(self, tol_abs: float) -> tuple[int, float]:
-        """Solve A q = b to max|r| ≤ tol_abs by PCG; return (iterations, max|r|)."""
-        g, nc = self.grid, self.grid.nc
-        par = self._par(0)
-        rmax = _cg_start(par, self.b, self.q, self.r, self.mb, nc)
-        if rmax <= tol_abs:
-            return 0, rmax
-        self._build_levels()
-        self._vcycle()
-        rho = _cg_precond_dot(par, self.mx, self.z, self.r, nc, self.part)
-        _cg_direction(par, self.s, self.z, 0.0, nc)
-        it = 0
-        for it in range(1, self.params.max_iters + 1):
-            sAs = _cg_apply_dot(self.dim, par, g.res3, self.mtype, self.diag, self.wlo, self.s, self.As, nc, self.part)
-            if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
-                break  # converged to round-off (or lost positivity): keep the best iterate
-            rmax = _cg_step(par, self.q, self.r, self.s, self.As, self.mb, rho / sAs, nc)
-            if rmax <= tol_abs:
-                break
+        """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|)."""
+        g, nc, par, cg = self.grid, self.grid.nc, self._par(0), self.cg
+        built = []
+
+        def precond(r, r32, z):
+            if not built:  # the levels are built once per solve, and only if CG iterates
+                self._build_levels()
+                built.append(True)
             self._vcycle()
-            rho_new = _cg_precond_dot(par, self.mx, self.z, self.r, nc, self.part)
-            _cg_direction(par, self.s, self.z, rho_new / rho, nc)
-            rho = rho_new
-        return it, rmax
+            return float(_precond_dot(par, self.mx, z, r, nc, self.part))
+
+        def apply(s, As):
+            return float(_apply_dot(self.dim, par, g.res3, self.mtype, self.diag, self.wlo, s, As, nc, self.part))
+
+        return cg.solve(apply, precond, tol_abs, self.params.max_iters)

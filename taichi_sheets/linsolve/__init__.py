@@ -1,0 +1,10 @@
+"""Linear solvers shared by the pressure projection and the viscous solve (one home, SPEC §14).
+
+`cg.PCG` is preconditioned conjugate gradients on persistent flat f64 arrays; the caller gives the
+operator and the preconditioner as callbacks over those arrays, so the CG loop exists once.
+`cg.jacobi` is the diagonal preconditioner; the multigrid V-cycle for Poisson systems lives with
+its operator in `pressure.py`.
+"""
+from .cg import PCG, jacobi
+
+__all__ = ["PCG", "jacobi"]

@@ -1,0 +1,115 @@
+"""Preconditioned conjugate gradients on persistent arrays (SPEC §9: `ti.linalg.MatrixFreeCG`
+costs ~0.4 s per call in overhead, so the loop runs in Python over a few fused kernels).
+
+Vectors are flat f64 ndarrays of length n, allocated once. Sums are blocked (serial within blocks
+of BLOCK, then a serial pass over the block sums), so a solve is reproducible bit for bit.
+"""
+
+import math
+
+import taichi as ti
+
+BLOCK = 1024
+
+
+@ti.kernel
+def _start(par: ti.template(), b: ti.types.ndarray(), q: ti.types.ndarray(), r: ti.types.ndarray(),
+           r32: ti.types.ndarray(), n: ti.i32) -> ti.f64:
+    """q ← 0, r ← b (and its f32 copy for a single-precision preconditioner); return max|b|."""
+    out = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=not par)
+    for c in range(n):
+        q[c] = 0.0
+        r[c] = b[c]
+        r32[c] = ti.cast(b[c], ti.f32)
+        ti.atomic_max(out, ti.abs(b[c]))
+    return out
+
+
+@ti.kernel
+def _step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray(),
+          As: ti.types.ndarray(), r32: ti.types.ndarray(), alpha: ti.f64, n: ti.i32) -> ti.f64:
+    """q += α s, r −= α As (and r's f32 copy); return max|r|."""
+    out = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=not par)
+    for c in range(n):
+        q[c] += alpha * s[c]
+        r[c] -= alpha * As[c]
+        r32[c] = ti.cast(r[c], ti.f32)
+        ti.atomic_max(out, ti.abs(r[c]))
+    return out
+
+
+@ti.kernel
+def _direction(par: ti.template(), s: ti.types.ndarray(), z: ti.types.ndarray(), beta: ti.f64, n: ti.i32):
+    ti.loop_config(serialize=not par)
+    for c in range(n):
+        s[c] = z[c] + beta * s[c]
+
+
+@ti.kernel
+def _jacobi(par: ti.template(), r: ti.types.ndarray(), diag: ti.types.ndarray(), z: ti.types.ndarray(),
+            n: ti.i32, part: ti.types.ndarray()) -> ti.f64:
+    """z ← r / diag where diag > 0 (else 0); return r·z."""
+    nb = (n + BLOCK - 1) // BLOCK
+    ti.loop_config(serialize=not par)
+    for blk in range(nb):
+        acc = ti.cast(0.0, ti.f64)
+        for c in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            zc = ti.cast(0.0, ti.f64)
+            if diag[c] > 0.0:
+                zc = r[c] / ti.cast(diag[c], ti.f64)
+            z[c] = zc
+            acc += r[c] * zc
+        part[blk] = acc
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot
+
+
+def jacobi(par: bool, r, diag, z, n: int, part) -> float:
+    """The diagonal preconditioner as a `PCG.solve` callback body: z ← D⁻¹r, returns r·z."""
+    return float(_jacobi(par, r, diag, z, n, part))
+
+
+class PCG:
+    """Preconditioned CG for an SPD operator given as callbacks.
+
+    `apply(s, As) -> s·As` and `precond(r, r32, z) -> r·z` work on this object's arrays; the
+    solution is left in `q`. `r32` is an f32 copy of the residual kept up to date for
+    single-precision preconditioners (a multigrid V-cycle); pass your own array to have it written
+    there (it needs n entries at least)."""
+
+    def __init__(self, n: int, r32=None, parallel: bool = True):
+        self.n, self.par = int(n), bool(parallel)
+        self.q = ti.ndarray(ti.f64, self.n)    # the solution
+        self.b = ti.ndarray(ti.f64, self.n)    # right-hand side (the caller fills it)
+        self.r = ti.ndarray(ti.f64, self.n)    # residual b − A q
+        self.z = ti.ndarray(ti.f64, self.n)    # preconditioned residual
+        self.s = ti.ndarray(ti.f64, self.n)    # search direction
+        self.As = ti.ndarray(ti.f64, self.n)   # A s
+        self.part = ti.ndarray(ti.f64, self.n // BLOCK + 2)  # block sums of the dot products
+        self.r32 = r32 if r32 is not None else ti.ndarray(ti.f32, self.n)
+
+    def solve(self, apply, precond, tol_abs: float, max_iters: int):
+        """Solve A q = b from q = 0 to max|r| ≤ tol_abs; return (iterations, max|r|)."""
+        par, n = self.par, self.n
+        rmax = float(_start(par, self.b, self.q, self.r, self.r32, n))
+        if rmax <= tol_abs:
+            return 0, rmax
+        rho = precond(self.r, self.r32, self.z)
+        _direction(par, self.s, self.z, 0.0, n)
+        it = 0
+        for it in range(1, max_iters + 1):
+            sAs = apply(self.s, self.As)
+            if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
+                break  # converged to round-off (or lost positivity): keep the best iterate
+            rmax = float(_step(par, self.q, self.r, self.s, self.As, self.r32, rho / sAs, n))
+            if rmax <= tol_abs:
+                break
+            rho_new = precond(self.r, self.r32, self.z)
+            _direction(par, self.s, self.z, rho_new / rho, n)
+            rho = rho_new
+        return it, rmax
