@@ -122,6 +122,29 @@ class CorrectionParams(Validated):
 
 
 @dataclass(frozen=True)
+class ViscosityParams(Validated):
+    """Implicit variational viscosity (SPEC §11, Batty & Bridson 2008); μ from the material."""
+    prefix = "viscosity."
+    enabled: str = param("auto", choices=("auto", "true", "false"),
+                         doc="auto: solve where the grid Fourier number ν·T/Δx² of the scene reaches auto_fourier")
+    auto_fourier: float = param(0.1, 0.0, None, lo_open=True,
+                                doc="ν·T/Δx² (T the scene's duration) from which `auto` turns the solve on")
+    method: str = param("variational", choices=("variational", "laplacian"),
+                        doc="full stress 2μD(u) (right), or the component-wise Laplacian (wrong at free surfaces)")
+    wall_slip: bool = param(False, choices=(True, False),
+                            doc="free slip at walls and colliders in the viscous solve (default no-slip)")
+    tol: float = param(1e-5, 0.0, 1e-1, lo_open=True, unit="× max|u|",
+                       doc="stop CG when max|residual| is below tol·max|u*| (m/s)")
+    max_iters: int = param(2000, 1, 1000000, doc="CG iteration limit; reaching it is reported in stats")
+
+    def __post_init__(self):
+        e = str(self.enabled).strip().lower()
+        e = {"1": "true", "yes": "true", "on": "true", "0": "false", "no": "false", "off": "false"}.get(e, e)
+        object.__setattr__(self, "enabled", e)
+        super().__post_init__()
+
+
+@dataclass(frozen=True)
 class SolverParams(Validated):
     """One FLIP/PIC liquid solver, SPEC §1; defaults are the paper's and the reference program's."""
     cfl: float = param(1.0, 0.0, 10.0, lo_open=True, unit="cells per substep",
@@ -139,6 +162,7 @@ class SolverParams(Validated):
     pressure: PressureParams = field(default_factory=PressureParams)
     sheets: SheetParams = field(default_factory=SheetParams)
     correction: CorrectionParams = field(default_factory=CorrectionParams)
+    viscosity: ViscosityParams = field(default_factory=ViscosityParams)
 
 
 def parse_value(key: str, text: str, like: Any) -> Any:
@@ -208,4 +232,5 @@ def from_dict(d: dict) -> SolverParams:
     pr = PressureParams(**d.pop("pressure", {}))
     sh = SheetParams(**d.pop("sheets", {}))
     co = CorrectionParams(**d.pop("correction", {}))
-    return SolverParams(pressure=pr, sheets=sh, correction=co, **d)
+    vi = ViscosityParams(**d.pop("viscosity", {}))
+    return SolverParams(pressure=pr, sheets=sh, correction=co, viscosity=vi, **d)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, backend
+from . import __version__, backend, viscosity
 from . import io as cache
 from .config import SolverParams, apply_overrides, check_value, parse_value, to_dict
 from .errors import ConfigError
@@ -128,6 +128,10 @@ def run(s: RunSettings) -> Path:
                 "sets": sets, "render": s.render, "mesh": s.mesh},
         "grid": {"cells": list(sim.cells), "dx_m": sim.dx, "d0_m": sim.d0},
         "solver": to_dict(params), "scene": scene.describe(),
+        "physics": {"viscosity": {"enabled": sim.viscous, "why": sim.viscosity_reason,
+                                  "fourier_number": viscosity.fourier_number(
+                                      scene.material.viscosity / scene.material.density, sim.dx,
+                                      scene.frames / scene.fps)}},
     }
     cache.write_json(meta_path, meta)
     from .pictures import PictureSettings, Pictures

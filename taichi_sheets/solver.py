@@ -9,7 +9,7 @@ import numpy as np
 import taichi as ti
 
 from . import advect as advection
-from . import backend, extrapolate, forces, transfer
+from . import backend, extrapolate, forces, transfer, viscosity
 from .config import SolverParams
 from .correction import Correction
 from .emitters import NozzleSource
@@ -22,8 +22,8 @@ from .scene import Scene
 from .sheets import Sheets
 from .shapes import union_sdf
 
-STAGES = ("emit", "sort", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "pressure",
-          "extrapolate", "g2p", "advect")
+STAGES = ("emit", "sort", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "viscosity",
+          "pressure", "extrapolate", "g2p", "advect")
 
 
 def grid_resolution(size, res: int) -> tuple[float, tuple[int, ...]]:
@@ -88,6 +88,13 @@ class Simulation:
         self.sources = [NozzleSource(e, self.d0) for e in scene.emitters]
         self.sheets = Sheets(self.dim, self.grid, params.sheets, self.seed)
         self.correction = Correction(self.dim, self.grid, params.correction)
+        mat = scene.material
+        self.viscous, self.viscosity_reason = viscosity.needed(
+            params.viscosity, mat.viscosity / mat.density, self.dx, scene.frames / scene.fps)
+        self.viscosity = None
+        if self.viscous:                                             # SPEC §11, only where it matters
+            self.viscosity = viscosity.ViscositySolver(self.grid, params.viscosity, self.atomic)
+            self.viscosity.set_viscosity(mat.viscosity)
         self.t = 0.0
         self.frame = 0
         self.profile = False
@@ -121,6 +128,7 @@ class Simulation:
             raise ConfigError(f"frame_dt = {frame_dt} is out of range: valid range (0, inf) s")
         t_end = self.t + frame_dt
         n_sub, iters, self._frame_cfl = 0, 0, 0.0
+        self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
         wall = time.perf_counter()
         while self.t < t_end - 1e-12 * max(1.0, t_end):
             remain = t_end - self.t
@@ -132,6 +140,11 @@ class Simulation:
             self.substep(dt)
             n_sub += 1
             iters += self.pressure.last["iters"]
+            if self.viscosity is not None:
+                fv, lv = self._frame_visc, self.viscosity.last
+                fv["visc_iters"] += lv["iters"]
+                fv["visc_residual"] = max(fv["visc_residual"], lv["residual"])
+                fv["visc_unconverged"] += 0 if lv["converged"] else 1
             if n_sub > self.params.max_substeps:
                 raise SimulationError(
                     f"blow-up at t = {self.t:.4g} s: more than max_substeps = {self.params.max_substeps} "
@@ -175,6 +188,9 @@ class Simulation:
             g.u_old.copy_from(g.u)
         with self._stage("forces"):
             forces.apply(g, prm.gravity, dt)                           # gravity
+        if self.viscosity is not None:
+            with self._stage("viscosity"):                             # implicit 2μD(u), Batty & Bridson
+                self.viscosity.solve(dt, self.scene.material.density)
         with self._stage("pressure"):
             if self.pressure.V0 is None:
                 self.pressure.V0 = self.pressure.volume()
@@ -259,6 +275,8 @@ class Simulation:
             "n_thin": self.sheets.n_thin() if self.p.n and (self.params.sheets.enabled or
                                                            self.params.correction.enabled) else 0,
             **self._take_frame_counts(),
+            **(getattr(self, "_frame_visc", dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0))
+               if self.viscous else {}),
         }
 
     def _take_frame_counts(self) -> dict:

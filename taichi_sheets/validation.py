@@ -77,3 +77,120 @@ def sheet_coverage(x: np.ndarray, radius: float, centre, r_in: float, r_out: flo
     tree = cKDTree(x[:, keep])
     d, _ = tree.query(pts, distance_upper_bound=radius)
     return float(np.mean(np.isfinite(d)))
+
+
+def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0, length: float = 32.0,
+                 params=None) -> dict:
+    """A Nusselt film of honey on a slope (SPEC §11): u(y) = (g sinθ/ν)(hy − y²/2), surface speed
+    g sinθ h²/(2ν), start-up time constant 4h²/(π²ν).
+
+    The flow along the slope is parallel (u_y = 0, ∂_x u = 0), so advection and pressure do nothing
+    in the exact solution: the case drives the solver's viscous step alone, with the along-slope
+    component of gravity, on the grid of a real particle film (the density level set from P2G, the
+    no-slip floor, the free surface from the volume fractions). The film is `length`·h long: its
+    end walls (no flow through them) reach in by several h, so the profile is read at the middle.
+    Returns the steady profile's errors (after big implicit steps) and the time constant fitted to
+    the surface speed's approach over [τ, 3τ] with dt = τ/20 (implicit Euler reads τ 2.5 % long)."""
+    from . import transfer
+    from .config import ViscosityParams
+    from .materials import HONEY
+    from .scene import LiquidBody, Scene
+    from .shapes import Box
+    from .solver import Simulation
+    from .viscosity import ViscositySolver
+    vp = params or ViscosityParams(tol=1e-7)
+    t_start = time.perf_counter()
+    L = length * h
+    scene = Scene("film", 2, (L, 2 * h), liquids=[LiquidBody(Box((0.0, 0.0), (L, h)))], material=HONEY)
+    sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="false")),
+                     res=int(round(length * cells_across_h)))
+    sim.cells_sort.sort(sim.p)
+    transfer.p2g(sim.p, sim.cells_sort, sim.grid, sim.params.p2g_support, False)
+    g = sim.grid
+    vs = ViscositySolver(g, vp)
+    vs.set_viscosity(HONEY.viscosity)
+    nu = HONEY.viscosity / HONEY.density
+    gs = 9.81 * math.sin(math.radians(slope_deg))
+    tau = 4 * h * h / (math.pi ** 2 * nu)
+    us_exact = gs * h * h / (2 * nu)
+    open_x = g.w.to_numpy()[..., 0] > 0
+    n = cells_across_h
+    ix = g.res[0] // 2
+    ys = (np.arange(n) + 0.5) * g.dx  # the liquid's x-faces in the middle column
+    exact = gs / nu * (h * ys - ys ** 2 / 2)
+    iters = 0
+
+    def run(dt, steps, record=False):
+        nonlocal iters
+        out, t = [], 0.0
+        for _ in range(steps):
+            u = g.u.to_numpy()
+            u[..., 0] += np.where(open_x, gs * dt, 0.0).astype(np.float32)
+            g.u.from_numpy(u)
+            iters += vs.solve(dt, HONEY.density)["iters"]
+            t += dt
+            if record:
+                out.append((t, float(g.u.to_numpy()[ix, :n + 1, 0].max())))
+        return out
+
+    g.u.from_numpy(np.zeros(g.u.shape + (2,), np.float32))
+    hist = np.array(run(tau / 20, 60, record=True))  # the approach, t ∈ (0, 3τ]
+    sel = hist[:, 0] >= tau
+    slope = np.polyfit(hist[sel, 0], np.log(np.maximum(us_exact - hist[sel, 1], 1e-30)), 1)[0]
+    run(2 * tau, 12)  # to the steady state: each big step leaves ≤ 1/3 of the slowest mode
+    col = g.u.to_numpy()[ix, :n + 1, 0]
+    us = float(col.max())
+    return dict(case="nusselt_film", cells_across_h=n, h_m=h, slope_deg=slope_deg, nu_m2_s=nu,
+                surface_speed=us, surface_speed_exact=us_exact, surface_error=us / us_exact - 1.0,
+                profile_error=float(np.max(np.abs(col[:n] - exact)) / us_exact),
+                tau_s=-1.0 / slope, tau_exact_s=tau, tau_ratio=(-1.0 / slope) / tau,
+                cg_iters=iters, wall_s=time.perf_counter() - t_start, cells=list(g.res))
+
+
+def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revolutions: float = 1.0,
+                  viscosity: float = 10.0, flip_alpha: float = 1.0) -> dict:
+    """A freely rotating blob (no gravity, μ = 10 Pa·s) keeps its angular momentum: a rigid rotation
+    has no strain rate, so the full-stress viscous term leaves it alone (SPEC §11), while a
+    component-wise Laplacian damps it. 2 revolutions per second, radius 1 cm in a 4 cm box; the
+    substeps are far above the explicit viscous limit ρΔx²/μ. FLIP α = 1 by default so the PIC share
+    (5 % per substep towards the grid) does not add its own damping to what is measured."""
+    from .config import CorrectionParams, SheetParams, ViscosityParams
+    from .materials import Liquid
+    from .scene import LiquidBody, Scene
+    from .shapes import Sphere
+    from .solver import Simulation
+    t_start = time.perf_counter()
+    L, R, rev_s = 0.04, 0.01, 2.0
+    c = np.full(dim, 0.5 * L)
+    mat = Liquid("syrup", 1000.0, viscosity, 0.0)
+    scene = Scene("blob", dim, (L,) * dim, liquids=[LiquidBody(Sphere(tuple(c), R))], material=mat,
+                  frames=10, fps=10)
+    prm = SolverParams(gravity=0.0, flip_alpha=flip_alpha, sheets=SheetParams(enabled=False),
+                       correction=CorrectionParams(enabled=False),
+                       viscosity=ViscosityParams(enabled="true", method=method))
+    sim = Simulation(scene, prm, res=res)
+    d = sim.p.numpy()
+    om = 2 * math.pi * rev_s
+    r = d["x"] - c
+    v = np.zeros_like(d["x"])
+    v[:, 0], v[:, 1] = -om * r[:, 1], om * r[:, 0]
+    d["v"] = v
+    sim.p.load(d)
+    sim._speed = float(np.abs(v).max())
+
+    def Lz():
+        q = sim.p.numpy()
+        rr = q["x"] - q["x"].mean(0)
+        return float(np.sum(q["m"] * (rr[:, 0] * q["v"][:, 1] - rr[:, 1] * q["v"][:, 0])))
+
+    L0 = Lz()
+    frames = int(round(revolutions / rev_s * 20))
+    iters, dts = 0, []
+    for _ in range(frames):
+        st = sim.step(0.05)
+        iters += st["visc_iters"]
+        dts.append(0.05 / st["substeps"])
+    return dict(case="rotating_blob", dim=dim, res=res, method=method, revolutions=revolutions,
+                momentum_ratio=Lz() / L0, drift_per_rev=(1.0 - Lz() / L0) / revolutions,
+                dt_over_viscous_limit=min(dts) / (mat.density * sim.dx ** 2 / viscosity),
+                cg_iters=iters, wall_s=time.perf_counter() - t_start)

@@ -101,6 +101,8 @@ def test_outputs_follow_the_contract(tmp_path, capsys):
     assert rc == 0
     meta = json.loads((out / "scene.json").read_text())
     assert meta["seed"] == 4 and meta["backend"] == "cpu" and meta["solver"]["cfl"] == 1.0
+    visc = meta["physics"]["viscosity"]  # water at 15 cm: the criterion says no, and why
+    assert visc["enabled"] is False and visc["fourier_number"] < 0.1 and "ν·T/Δx²" in visc["why"]
     rows = cache.read_stats(out / "stats.jsonl")
     assert [r["frame"] for r in rows] == [1, 2, 3]
     for key in ("frame", "time", "wall_s", "substeps", "n_particles", "mass", "volume", "max_speed", "max_cfl"):

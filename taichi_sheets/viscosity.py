@@ -1,0 +1,374 @@
+"""Implicit variational viscosity (SPEC §11; Batty & Bridson 2008).
+
+The viscous step minimises, over the face velocities u,
+    ½ Σ_f ρ V_f (u_f − u*_f)² + dt Σ μ V |D(u)|²_F,   D = ½(∇u + ∇uᵀ),
+with D's diagonal sampled at cell centres (weight V_c) and its off-diagonal at cell edges (3D; nodes
+in 2D, weight V_e). Its optimality condition is ρV_f(u − u*)/dt = [∇·(2μV D)]_f, an SPD system; the
+weights V are the liquid's volume fractions, so where the liquid ends the stress weights go to zero
+and the free surface is traction-free with no special case. Solid walls enter as ghost velocities
+(no-slip: the mirror −u, so the wall itself sits at rest between the two samples; free slip: +u).
+
+Unknown: δ = u − u* on every open face that a liquid weight touches; (V_f + K)δ = −K u*, K = dt/(ρΔx²)·Lᵀ W L.
+Solved by Jacobi-preconditioned CG (`linsolve.PCG`) on persistent arrays, from δ = 0, i.e. warm
+started at u*. The scheme is unconditionally stable: there is no viscous time-step limit.
+
+`method="laplacian"` replaces |D|² by the component-wise |∇u|²/2: the "plain Laplacian" that the
+tests show is wrong at free surfaces (it damps rigid rotation).
+
+V from the density level set: the quadratic B-spline density ρ (1 inside, ½ at the surface),
+interpolated to the sample (cell centre, face, edge) and turned into the liquid fraction of a
+cell-sized box there (`_fraction`). Cells inside colliders take their liquid neighbours' ρ.
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from .funcs import inside, ivec3, lin, ncells, unit, unlin
+from .linsolve import PCG
+from .linsolve.cg import BLOCK
+
+MIN_DIAG = 1e-12  # faces whose row is this close to zero touch no liquid: not unknowns
+
+
+@ti.func
+def _fidx(dim: ti.template(), I, a: ti.template(), resf):
+    return lin(dim, I, resf) * dim + a
+
+
+@ti.func
+def _open(dim: ti.template(), w: ti.template(), I, a: ti.template(), res):
+    """Face (I, a) exists and is open (not a domain wall, not inside a collider)."""
+    ok = True
+    for b in ti.static(range(dim)):
+        if I[b] < 0 or I[b] > res[b] - (0 if b == a else 1):
+            ok = False
+    out = False
+    if ok:
+        out = w[I][a] > 0.0
+    return out
+
+
+@ti.func
+def _edge_ok(dim: ti.template(), I, a: ti.template(), b: ti.template(), res):
+    """Edge (a, b) at I exists: I_a ∈ [0, n_a], I_b ∈ [0, n_b], the other axis a cell index."""
+    ok = True
+    for c in ti.static(range(dim)):
+        if ti.static(c != a and c != b):
+            if I[c] >= res[c]:
+                ok = False
+    return ok
+
+
+@ti.func
+def _cell(dim: ti.template(), I, res):
+    """Cell index with the index clamped into the domain (samples outside read the wall's cell)."""
+    J = I
+    for a in ti.static(range(dim)):
+        J[a] = ti.min(ti.max(J[a], 0), res[a] - 1)
+    return lin(dim, J, res)
+
+
+@ti.func
+def _fraction(rho):
+    """Liquid fraction of a cell-sized box centred where the B-spline density reads ρ. For a flat
+    surface ρ is the quadratic B-spline's CDF of the depth d (in cells) below the surface, which
+    reads 0.5 + 0.75d − d³/3 for |d| ≤ ½; inverted (Newton), the box holds d + ½ of liquid. So the
+    fractions end where the particles end, as Batty & Bridson's level-set fractions do; the smeared
+    density itself would give the air beyond the particles mass and pull momentum out of the liquid."""
+    v = 0.0
+    if rho >= 5.0 / 6.0:
+        v = 1.0
+    elif rho > 1.0 / 6.0:
+        d = (rho - 0.5) / 0.75
+        for _ in ti.static(range(3)):
+            d -= (0.5 + 0.75 * d - d * d * d / 3.0 - rho) / (0.75 - d * d)
+        v = ti.min(ti.max(d + 0.5, 0.0), 1.0)
+    return v
+
+
+@ti.kernel
+def _fractions(dim: ti.template(), rho: ti.types.ndarray(), solid: ti.types.ndarray(), res: ivec3,
+               vol: ti.types.ndarray()):
+    """The density level set where it is sampled: ρ at cell centres, clamped to [0, 1]; cells inside
+    colliders take their liquid neighbours' largest (the liquid continues to the wall)."""
+    for c in range(ncells(dim, res)):
+        vol[c] = ti.min(ti.max(rho[c], 0.0), 1.0)
+    for c in range(ncells(dim, res)):
+        if solid[c] != 0:
+            I = unlin(dim, c, res)
+            v = 0.0
+            for a in ti.static(range(dim)):
+                for s in ti.static((-1, 1)):
+                    J = I + s * unit(dim, a)
+                    if J[a] >= 0 and J[a] < res[a]:
+                        j = lin(dim, J, res)
+                        if solid[j] == 0:
+                            v = ti.max(v, ti.min(ti.max(rho[j], 0.0), 1.0))
+            vol[c] = v
+
+
+@ti.kernel
+def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray(), solid: ti.types.ndarray(),
+             mu: ti.types.ndarray(),
+             w: ti.types.ndarray(), res: ivec3, resf: ivec3, slip: ti.f32, coef: ti.f32, min_diag: ti.f32,
+             vcm: ti.types.ndarray(), ve: ti.types.ndarray(), vf: ti.types.ndarray(), diag: ti.types.ndarray()):
+    """Stress weights μV at cells (vcm) and edges (ve), face mass weights V_f and the diagonal of
+    V_f + K (Jacobi). Every open face that any weight touches is an unknown (diag > 0), also an air
+    face with no mass of its own (Batty & Bridson solve for every non-solid face): a face held at its
+    extrapolated value inside a stress stencil would shear the surface layer of a rigid motion."""
+    for c in range(ncells(dim, res)):
+        vcm[c] = mu[c] * _fraction(vol[c]) if solid[c] == 0 else 0.0
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            for b in ti.static(range(dim)):
+                if ti.static(a < b):
+                    s = 0.0
+                    if _edge_ok(dim, I, a, b, res):
+                        r = 0.0
+                        m = 0.0
+                        n_open = 0
+                        for o in ti.static(ti.grouped(ti.ndrange(2, 2))):
+                            J = I - o[0] * unit(dim, a) - o[1] * unit(dim, b)
+                            k = _cell(dim, J, res)
+                            r += vol[k]
+                            m += mu[k]
+                            if inside(dim, J, res):
+                                if solid[k] == 0:
+                                    n_open += 1
+                        # the quarter boxes inside a wall or collider hold no liquid: with the
+                        # mirrored ghost the wall sits on the edge, and a full weight would count
+                        # the wall's shear twice
+                        s = 0.25 * m * _fraction(0.25 * r) * (0.25 * n_open)
+                    ve[f][a + b - 1] = s
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            fi = _fidx(dim, I, a, resf)
+            m = 0.0
+            d = 0.0
+            if _open(dim, w, I, a, res):
+                e = unit(dim, a)
+                m = _fraction(0.5 * (vol[lin(dim, I, res)] + vol[lin(dim, I - e, res)])) * w[I][a]
+                acc = 2.0 * (vcm[lin(dim, I, res)] + vcm[lin(dim, I - e, res)])
+                for b in ti.static(range(dim)):
+                    if ti.static(b != a):
+                        eb = unit(dim, b)
+                        k = a + b - 1
+                        flo = 1.0 if _open(dim, w, I - eb, a, res) else 1.0 - slip
+                        fhi = 1.0 if _open(dim, w, I + eb, a, res) else 1.0 - slip
+                        acc += (2.0 if ti.static(laplacian) else 1.0) * (
+                            flo * flo * ve[f][k] + fhi * fhi * ve[lin(dim, I + eb, resf)][k])
+                d = m + coef * acc
+                if d <= min_diag:
+                    m = 0.0
+                    d = 0.0
+            vf[fi] = m
+            diag[fi] = d
+
+
+@ti.func
+def _tangential(dim: ti.template(), x: ti.template(), w: ti.template(), I, a: ti.template(), b: ti.template(),
+                res, resf, slip):
+    """u_a(I) − u_a(I − e_b) across edge (a, b) at I, a missing (wall or collider) face replaced by its
+    ghost: slip·(the face on the other side of the edge)."""
+    J = I - unit(dim, b)
+    hi_ok = _open(dim, w, I, a, res)
+    lo_ok = _open(dim, w, J, a, res)
+    u_hi = ti.cast(0.0, ti.f64)
+    u_lo = ti.cast(0.0, ti.f64)
+    if hi_ok:
+        u_hi = x[_fidx(dim, I, a, resf)]
+    if lo_ok:
+        u_lo = x[_fidx(dim, J, a, resf)]
+    if not hi_ok:
+        u_hi = slip * u_lo
+    if not lo_ok:
+        u_lo = slip * u_hi
+    return u_hi - u_lo
+
+
+@ti.kernel
+def _stress(dim: ti.template(), laplacian: ti.template(), x: ti.types.ndarray(), w: ti.types.ndarray(),
+            vcm: ti.types.ndarray(), ve: ti.types.ndarray(), res: ivec3, resf: ivec3, slip: ti.f32,
+            tc: ti.types.ndarray(), te: ti.types.ndarray()):
+    """Weighted stresses of the velocity x (in Δx-free differences): tc = 2μV ∂_a u_a at cells; at
+    edges te[2k] (the lower axis's equation) and te[2k+1] (the upper's): μV(∂_b u_a + ∂_a u_b) for
+    both (variational), 2μV ∂_b u_a and 2μV ∂_a u_b (component-wise Laplacian)."""
+    for c in range(ncells(dim, res)):
+        I = unlin(dim, c, res)
+        for a in ti.static(range(dim)):
+            g = x[_fidx(dim, I + unit(dim, a), a, resf)] - x[_fidx(dim, I, a, resf)]
+            tc[c][a] = 2.0 * ti.cast(vcm[c], ti.f64) * g
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            for b in ti.static(range(dim)):
+                if ti.static(a < b):
+                    k = a + b - 1
+                    ta = ti.cast(0.0, ti.f64)
+                    tb = ti.cast(0.0, ti.f64)
+                    if ve[f][k] > 0.0:
+                        gab = _tangential(dim, x, w, I, a, b, res, resf, slip)
+                        gba = _tangential(dim, x, w, I, b, a, res, resf, slip)
+                        wk = ti.cast(ve[f][k], ti.f64)
+                        if ti.static(laplacian):
+                            ta = 2.0 * wk * gab
+                            tb = 2.0 * wk * gba
+                        else:
+                            ta = wk * (gab + gba)
+                            tb = ta
+                    te[f][2 * k] = ta
+                    te[f][2 * k + 1] = tb
+
+
+@ti.kernel
+def _apply(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), vf: ti.types.ndarray(), diag: ti.types.ndarray(),
+           w: ti.types.ndarray(), tc: ti.types.ndarray(), te: ti.types.ndarray(), res: ivec3, resf: ivec3,
+           slip: ti.f32, coef: ti.f64, out: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
+    """out ← (V_f + K) x on the unknowns, K x = coef·Σ (∂g/∂u_f)·T (the gradient of the dissipation);
+    with `rhs`, out ← −K x (the right-hand side for x = u*). Returns x·out (blocked sum)."""
+    nf = ncells(dim, resf)
+    nb = (nf + BLOCK - 1) // BLOCK
+    for blk in range(nb):
+        acc = ti.cast(0.0, ti.f64)
+        for f in range(blk * BLOCK, ti.min(nf, (blk + 1) * BLOCK)):
+            I = unlin(dim, f, resf)
+            for a in ti.static(range(dim)):
+                fi = f * dim + a
+                y = ti.cast(0.0, ti.f64)
+                if diag[fi] > 0.0:
+                    e = unit(dim, a)
+                    K = tc[lin(dim, I - e, res)][a] - tc[lin(dim, I, res)][a]
+                    for b in ti.static(range(dim)):
+                        if ti.static(b != a):
+                            eb = unit(dim, b)
+                            k = a + b - 1
+                            comp = 2 * k if ti.static(a < b) else 2 * k + 1
+                            flo = 1.0 if _open(dim, w, I - eb, a, res) else 1.0 - slip
+                            fhi = 1.0 if _open(dim, w, I + eb, a, res) else 1.0 - slip
+                            K += flo * te[f][comp] - fhi * te[lin(dim, I + eb, resf)][comp]
+                    if ti.static(rhs):
+                        y = -coef * K
+                    else:
+                        y = ti.cast(vf[fi], ti.f64) * x[fi] + coef * K
+                out[fi] = y
+                acc += x[fi] * y
+        part[blk] = acc
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot
+
+
+@ti.kernel
+def _gather(dim: ti.template(), u: ti.types.ndarray(), vf: ti.types.ndarray(), resf: ivec3,
+            flat: ti.types.ndarray()) -> ti.f32:
+    """The face velocity as a flat f64 vector; returns max |u| over the unknowns."""
+    umax = 0.0
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            flat[f * dim + a] = ti.cast(u[I][a], ti.f64)
+            if vf[f * dim + a] > 0.0:
+                ti.atomic_max(umax, ti.abs(u[I][a]))
+    return umax
+
+
+@ti.kernel
+def _scatter(dim: ti.template(), q: ti.types.ndarray(), vf: ti.types.ndarray(), resf: ivec3,
+             u: ti.types.ndarray()):
+    """u ← u* + δ on the unknowns."""
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            if vf[f * dim + a] > 0.0:
+                u[I][a] += ti.cast(q[f * dim + a], ti.f32)
+
+
+def fourier_number(nu: float, dx: float, duration: float) -> float:
+    """Grid Fourier number ν·T/Δx²: how many cells² momentum diffuses over the scene's duration T."""
+    return nu * duration / (dx * dx)
+
+
+def needed(params, nu: float, dx: float, duration: float) -> tuple[bool, str]:
+    """Whether the viscous solve runs, and why (SPEC §11: model only what a scene needs).
+
+    Viscosity matters when momentum diffuses across a sizeable part of a cell during the scene,
+    ν·T/Δx² ≥ `auto_fourier` (0.1: ~⅓ of a cell); below that the solver's own grid-scale
+    smoothing dominates and the solve would change nothing visible."""
+    fo = fourier_number(nu, dx, duration)
+    if params.enabled == "true":
+        return True, f"viscosity.enabled=true (ν·T/Δx² = {fo:.3g})"
+    if params.enabled == "false":
+        return False, f"viscosity.enabled=false (ν·T/Δx² = {fo:.3g})"
+    on = nu > 0 and fo >= params.auto_fourier
+    return on, (f"auto: ν·T/Δx² = {nu:.3g} m²/s × {duration:.3g} s / ({dx:.3g} m)² = {fo:.3g} "
+                f"{'≥' if on else '<'} {params.auto_fourier:g}")
+
+
+class ViscositySolver:
+    """The viscous step on one grid: weights, operator and CG, allocated once."""
+
+    def __init__(self, grid, params, atomic_backend: bool = False):
+        self.grid, self.params, self.dim = grid, params, grid.dim
+        res = grid.res3
+        self.resf = tuple(r + 1 for r in grid.res) + (1,) * (3 - grid.dim)
+        ncf = int(np.prod(self.resf))
+        n = ncf * self.dim
+        ne = 1 if self.dim == 2 else 3
+        self.vol = ti.ndarray(ti.f32, grid.nc)        # density level set ρ ∈ [0, 1] at cell centres
+        self.mu = ti.ndarray(ti.f32, grid.nc)         # dynamic viscosity at cell centres (Pa·s)
+        self.vcm = ti.ndarray(ti.f32, grid.nc)        # μ·V at cell centres (diagonal stress weight)
+        self.ve = ti.Vector.ndarray(ne, ti.f32, ncf)  # μ·V at edges (off-diagonal stress weight)
+        self.vf = ti.ndarray(ti.f32, n)               # face mass weight V_f (0: not an unknown)
+        self.diag = ti.ndarray(ti.f32, n)             # diagonal of V_f + K (Jacobi)
+        self.tc = ti.Vector.ndarray(self.dim, ti.f64, grid.nc)  # cell stresses
+        self.te = ti.Vector.ndarray(2 * ne, ti.f64, ncf)        # edge stresses, per equation
+        self.ustar = ti.ndarray(ti.f64, n)            # u* as a flat vector
+        self.cg = PCG(n, parallel=True)
+        self.n = n
+        self._res = res
+        self.last = dict(iters=0, residual=0.0, converged=True)
+
+    def set_viscosity(self, mu: float) -> None:
+        self.mu.fill(float(mu))
+
+    def _slip(self) -> float:
+        return 1.0 if self.params.wall_slip else -1.0
+
+    def solve(self, dt: float, density: float) -> dict:
+        """u ← argmin of the viscous energy (in place on grid.u); returns iterations and residual."""
+        g, prm, dim = self.grid, self.params, self.dim
+        lap = prm.method == "laplacian"
+        slip = self._slip()
+        coef = dt / (density * g.dx * g.dx)
+        _fractions(dim, g.rho, g.solid_cell, g.res3, self.vol)
+        _weights(dim, lap, self.vol, g.solid_cell, self.mu, g.w, g.res3, self.resf, slip, coef, MIN_DIAG,
+                 self.vcm, self.ve, self.vf, self.diag)
+        umax = float(_gather(dim, g.u, self.diag, self.resf, self.ustar))
+        cg = self.cg
+        _stress(dim, lap, self.ustar, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te)
+        _apply(dim, True, self.ustar, self.vf, self.diag, g.w, self.tc, self.te, g.res3, self.resf, slip, coef, cg.b,
+               cg.part)
+
+        def apply(s, As):
+            _stress(dim, lap, s, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te)
+            return float(_apply(dim, False, s, self.vf, self.diag, g.w, self.tc, self.te, g.res3, self.resf, slip, coef,
+                                As, cg.part))
+
+        def precond(r, r32, z):
+            from .linsolve import jacobi
+            return jacobi(True, r, self.diag, z, self.n, cg.part)
+
+        tol = prm.tol * max(umax, 1e-6)
+        iters, res = cg.solve(apply, precond, tol, prm.max_iters)
+        if not math.isfinite(res):
+            from .errors import SimulationError
+            raise SimulationError("viscous solve diverged (residual is not finite). Hint: check "
+                                  "material.viscosity and the scene's velocities")
+        _scatter(dim, cg.q, self.diag, self.resf, g.u)
+        self.last = dict(iters=iters, residual=res, converged=res <= tol)
+        return self.last

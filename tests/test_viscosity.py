@@ -1,0 +1,101 @@
+"""The implicit variational viscosity (SPEC §11) against known answers, and its hard cases."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_sheets.config import SolverParams, ViscosityParams, apply_overrides
+from taichi_sheets.materials import HONEY, WATER, Liquid
+from taichi_sheets.scene import LiquidBody, Scene
+from taichi_sheets.scenes import load_scene
+from taichi_sheets.shapes import Box, Sphere
+from taichi_sheets.solver import Simulation
+from taichi_sheets.validation import nusselt_film, rotating_blob
+from taichi_sheets.viscosity import needed
+
+
+def test_nusselt_film_surface_speed_profile_and_start_up_time():
+    r = nusselt_film(16)
+    print({k: r[k] for k in ("surface_error", "profile_error", "tau_ratio", "cg_iters", "wall_s")})
+    assert abs(r["surface_error"]) <= 0.02
+    assert r["profile_error"] <= 0.005            # measured 0.098 % (second order: 1.6, 0.39, 0.098 % at 4, 8, 16)
+    assert abs(r["tau_ratio"] - 1.0) <= 0.10      # measured 1.026 (implicit Euler alone reads 1.025)
+
+
+def test_rotating_blob_keeps_its_angular_momentum_and_a_plain_laplacian_does_not():
+    r = rotating_blob(method="variational")
+    assert r["dt_over_viscous_limit"] > 10        # far beyond the explicit limit ρΔx²/μ
+    assert abs(r["drift_per_rev"]) <= 0.01, r      # measured +0.23 % per revolution (a gain)
+    lap = rotating_blob(method="laplacian", revolutions=0.5)
+    assert lap["drift_per_rev"] > 0.5, lap         # the same test fails the component-wise Laplacian
+
+
+def _sheared_blob(dim, mu, cfl, frames=6):
+    mat = Liquid("stiff", 1000.0, mu, 0.0)
+    c = (0.02,) * dim
+    scene = Scene("stiff", dim, (0.04,) * dim, liquids=[LiquidBody(Sphere(c, 0.01))], material=mat,
+                  frames=frames, fps=50)
+    prm = apply_overrides(SolverParams(gravity=0.0, cfl=cfl), {"viscosity.enabled": "true"})
+    sim = Simulation(scene, prm, res=24 if dim == 2 else 12)
+    d = sim.p.numpy()
+    y = d["x"][:, 1] - c[1]
+    d["v"][:, 0] = 50.0 * y                       # a shear of 50 1/s plus a swirl
+    d["v"][:, 1] = 20.0 * (d["x"][:, 0] - c[0])
+    sim.p.load(d)
+    sim._speed = float(np.abs(d["v"]).max())
+    return sim
+
+
+@pytest.mark.parametrize("dim,mu", [(2, 100.0), (2, 1000.0), (3, 1000.0)])
+def test_stiff_viscosity_at_the_largest_cfl_is_stable_and_dissipative(dim, mu):
+    sim = _sheared_blob(dim, mu, cfl=10.0)
+    m0 = sim.p.total_mass()
+
+    def kinetic():
+        q = sim.p.numpy()
+        return float(np.sum(q["m"] * np.sum(q["v"] ** 2, axis=1)))
+
+    ke = [kinetic()]
+    for _ in range(6):
+        st = sim.step(0.02)
+        ke.append(kinetic())
+        assert st["visc_iters"] > 0 and st["visc_unconverged"] == 0, st  # every substep's CG converged
+        assert np.isfinite(st["max_speed"])
+    print(dim, mu, ["%.3g" % k for k in ke])
+    assert all(b <= a * (1 + 1e-6) for a, b in zip(ke, ke[1:])), ke  # never grows without forcing
+    assert ke[-1] < 0.5 * ke[0]                                       # and the shear is damped
+    assert sim.p.total_mass() == m0
+
+
+def test_zero_viscosity_changes_nothing():
+    def run(enabled):
+        scene = load_scene("dam-break", 2)
+        scene.material = Liquid("inviscid", 1000.0, 0.0, 0.0)
+        sim = Simulation(scene, apply_overrides(SolverParams(), {"viscosity.enabled": enabled}), res=32)
+        for _ in range(3):
+            st = sim.step(0.02)
+        return sim.p.numpy()["x"], st
+    x_off, _ = run("false")
+    x_on, st = run("true")
+    assert st["visc_iters"] == 0
+    assert np.array_equal(x_off, x_on)
+
+
+def test_viscosity_runs_only_where_it_matters():
+    p = ViscosityParams()
+    on, why = needed(p, HONEY.viscosity / HONEY.density, 5e-4, 2.0)
+    assert on and "≥" in why
+    off, why = needed(p, WATER.viscosity / WATER.density, 1e-3, 0.016)  # the crown: water at cm scale
+    assert not off and "<" in why
+    assert needed(ViscosityParams(enabled="true"), 1e-6, 1e-3, 0.01)[0]
+    assert not needed(ViscosityParams(enabled="off"), 1.0, 1e-3, 10.0)[0]
+    sim = Simulation(load_scene("crown", 2), res=32)
+    assert sim.viscosity is None and "ν·T/Δx²" in sim.viscosity_reason
+
+
+def test_bad_viscosity_settings_name_themselves():
+    from taichi_sheets.errors import ConfigError
+    with pytest.raises(ConfigError, match="viscosity.method"):
+        apply_overrides(SolverParams(), {"viscosity.method": "magic"})
+    with pytest.raises(ConfigError, match="viscosity.enabled"):
+        apply_overrides(SolverParams(), {"viscosity.enabled": "maybe"})
