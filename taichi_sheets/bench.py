@@ -303,8 +303,82 @@ def main(args) -> None:
         render(out, arch, (24, 32) if args.quick else (24, 32, 48))
     elif args.what == "sheets":
         sheets(out, args.res, args.frames, arch, scene_name=args.scene or "sheet")
+    elif args.what == "viscosity":
+        viscosity(out, args.res, args.quick, arch)
     elif args.what == "compare":
         from .abtest import compare
         compare(out, args.rev, args.res, args.substeps, scene_name=args.scene or "crown")
     else:
         breakdown(out, args.res, arch, scene_name=args.scene or "drop")
+
+
+def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int = 6) -> dict:
+    """The viscous solve's cost against the pressure solve's on the same grid (a honey blob landed on
+    the floor, 3D, `res` cells across), and speed against error of the viscosity cases (Nusselt film,
+    rotating blob) at three resolutions, in the validation report's format (`validation.json` rows)."""
+    import taichi as ti
+
+    from .config import SolverParams, ViscosityParams
+    from .materials import HONEY, Liquid
+    from .scene import LiquidBody, Scene
+    from .shapes import Sphere
+    from .solver import Simulation
+    from .validation import nusselt_film, rotating_blob
+    cost = []
+    for mu in (HONEY.viscosity, 150.0):
+        mat = Liquid("honey", HONEY.density, mu, HONEY.surface_tension, HONEY.color)
+        L = 0.04
+        scene = Scene("honey-blob", 3, (L, 0.75 * L, L), liquids=[LiquidBody(Sphere((0.5 * L, 0.3 * L, 0.5 * L),
+                                                                                    0.25 * L))],
+                      material=mat, frames=10, fps=10)
+        sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="true")), res=res_cells)
+        sim.step(0.05)  # compile, fall and land
+        sim.profile = True
+        dt = sim.dt_limit()
+        vis, prs, vit, pit, tot = [], [], [], [], []
+        for _ in range(substeps):
+            before = dict(sim.timers)
+            ti.sync()
+            t0 = time.perf_counter()
+            sim.substep(dt)
+            ti.sync()
+            tot.append(time.perf_counter() - t0)
+            vis.append(sim.timers["viscosity"] - before["viscosity"])
+            prs.append(sim.timers["pressure"] - before["pressure"])
+            vit.append(sim.viscosity.last["iters"])
+            pit.append(sim.pressure.last["iters"])
+        cost.append(dict(mu_pa_s=mu, cells=list(sim.cells), particles=sim.p.n, dt_s=dt,
+                         dt_over_viscous_limit=dt / (mat.density * sim.dx ** 2 / mu),
+                         substep_s=float(np.median(tot)), viscosity_s=float(np.median(vis)),
+                         pressure_s=float(np.median(prs)), viscosity_iters=float(np.median(vit)),
+                         pressure_iters=float(np.median(pit)),
+                         ratio=float(np.median(np.array(vis) / np.array(prs)))))
+    film_levels = (4, 8) if quick else (4, 8, 16)
+    rot_levels = (16, 32) if quick else (16, 32, 64)
+    film = [nusselt_film(n) for n in film_levels]
+    rot = [rotating_blob(res=n) for n in rot_levels]
+    cases = [
+        {"case": "nusselt_film", "reference": "analytic: u(y) = (g sinθ/ν)(hy − y²/2), τ = 4h²/(π²ν)",
+         "rows": [{"res": r["cells_across_h"], "error": r["profile_error"], "surface_error": r["surface_error"],
+                   "tau_ratio": r["tau_ratio"], "wall_s": r["wall_s"], "cg_iters": r["cg_iters"]} for r in film]},
+        {"case": "rotating_blob", "reference": "analytic: a rigid rotation keeps its angular momentum",
+         "rows": [{"res": r["res"], "error": abs(r["drift_per_rev"]), "drift_per_rev": r["drift_per_rev"],
+                   "wall_s": r["wall_s"], "cg_iters": r["cg_iters"]} for r in rot]},
+    ]
+    res = {"benchmark": "viscosity", "machine": _machine(arch), "cost": cost, "cases": cases}
+    print(f"\nviscous solve vs pressure solve, 3D honey blob on the floor, backend {arch} (medians of {substeps})")
+    print(f"{'μ Pa·s':>7} {'cells':>14} {'dt/limit':>8} {'visc ms':>8} {'iters':>6} {'press ms':>8} {'iters':>6} "
+          f"{'ratio':>6}")
+    for c in cost:
+        print(f"{c['mu_pa_s']:>7g} {str(tuple(c['cells'])):>14} {c['dt_over_viscous_limit']:>8.0f} "
+              f"{1000 * c['viscosity_s']:>8.1f} {c['viscosity_iters']:>6.0f} {1000 * c['pressure_s']:>8.1f} "
+              f"{c['pressure_iters']:>6.0f} {c['ratio']:>6.2f}")
+    for case in cases:
+        print(f"\n{case['case']} ({case['reference']})")
+        for r in case["rows"]:
+            print(f"  res {r['res']:>4}  error {r['error']:.3e}  wall {r['wall_s']:.2f} s  CG iterations {r['cg_iters']}")
+    out.mkdir(parents=True, exist_ok=True)
+    name = f"viscosity_{res_cells}_{arch}.json"
+    (out / name).write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {out / name}")
+    return res
