@@ -1,8 +1,25 @@
 """Emitters: a nozzle releases whole lattice layers of particles as the jet advances (flux =
 speed·area), each placed where it would be had it left the nozzle mid-substep."""
-from __future__ import annotations
-
 import numpy as np
+import taichi as ti
+
+vec3 = ti.types.vector(3, ti.f32)
+
+
+@ti.kernel
+def _hold(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti.i32, c: vec3, nrm: vec3,
+          r: ti.f32, s_hi: ti.f32, vel: vec3):
+    """Particles in the nozzle's mouth (0 ≤ s ≤ s_hi along the jet, within its radius) move with it."""
+    for p in range(n):
+        s = 0.0
+        d2 = 0.0
+        for a in ti.static(range(dim)):
+            d = x[p][a] - c[a]
+            s += d * nrm[a]
+            d2 += d * d
+        if s >= 0.0 and s <= s_hi and d2 - s * s <= r * r:
+            for a in ti.static(range(dim)):
+                v[p][a] = vel[a]
 
 
 def _perp_basis(n: np.ndarray) -> np.ndarray:
@@ -28,6 +45,45 @@ class NozzleSource:
         grid = grid[np.linalg.norm(grid, axis=1) <= nozzle.radius]
         self.disc = grid @ basis  # offsets in the nozzle plane
         self.phase = 0.0          # distance the jet has advanced since the last layer (m)
+
+    def active(self, t: float) -> bool:
+        return self.nozzle.start <= t < self.nozzle.end
+
+    def _pad(self, a) -> tuple:
+        return tuple(float(q) for q in a) + (0.0,) * (3 - len(a))
+
+    def hold_particles(self, p, dx: float) -> None:
+        """A real nozzle holds the liquid in its mouth at the jet's speed: the rope below hangs from it
+        (a viscous stream is anchored there; without this it falls freely). Particles within one cell
+        downstream of the disc take the nozzle's velocity."""
+        _hold(self.center.size, p.x, p.v, p.n, self._pad(self.center), self._pad(self.normal),
+              float(self.nozzle.radius), float(dx), self._pad(self.nozzle.velocity))
+
+    def held_faces(self, grid) -> tuple[np.ndarray, np.ndarray]:
+        """(flat indices, values) of the MAC faces in the nozzle's mouth and the pipe just above it
+        (−2Δx ≤ s ≤ Δx along the jet, within the radius): the viscous solve holds them at the jet's
+        velocity, the Dirichlet condition that anchors the stream. Flat order as `viscosity`'s:
+        (lin(I, res + 1))·dim + a."""
+        dim, dx = grid.dim, grid.dx
+        resf = [r + 1 for r in grid.res]
+        idx = np.stack(np.meshgrid(*[np.arange(r) for r in resf], indexing="ij"), -1).reshape(-1, dim)
+        lin = np.zeros(len(idx), np.int64)
+        stride = 1
+        for a in range(dim):
+            lin += idx[:, a] * stride
+            stride *= resf[a]
+        out_i, out_v = [], []
+        vel = np.asarray(self.nozzle.velocity, float)
+        for a in range(dim):
+            pos = (idx + 0.5) * dx
+            pos[:, a] = idx[:, a] * dx
+            d = pos - self.center
+            s = d @ self.normal
+            rad2 = np.sum(d * d, axis=1) - s * s
+            sel = (s >= -2 * dx) & (s <= dx) & (rad2 <= self.nozzle.radius ** 2)
+            out_i.append(lin[sel] * dim + a)
+            out_v.append(np.full(int(sel.sum()), vel[a]))
+        return np.concatenate(out_i), np.concatenate(out_v)
 
     def emit(self, t: float, dt: float):
         """Positions and velocity of the layers released during [t, t + dt) (or None)."""

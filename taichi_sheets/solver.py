@@ -95,6 +95,7 @@ class Simulation:
         if self.viscous:                                             # SPEC §11, only where it matters
             self.viscosity = viscosity.ViscositySolver(self.grid, params.viscosity, self.atomic)
             self.viscosity.set_viscosity(mat.viscosity)
+        self._held_on = False  # nozzles hold their mouth's faces in the viscous solve while they pour
         self.t = 0.0
         self.frame = 0
         self.profile = False
@@ -170,6 +171,7 @@ class Simulation:
         p, g, prm = self.p, self.grid, self.params
         with self._stage("emit"):
             self._emit(dt)
+            self._hold_nozzles()
         if p.n == 0:
             self.t += dt
             return
@@ -258,6 +260,21 @@ class Simulation:
                 self.counters["emitted"] += len(x)
                 if self.pressure.V0 is not None:
                     self.pressure.V0 += len(x) * self.d0 ** self.dim  # the controller's target grows
+
+    def _hold_nozzles(self) -> None:
+        """Viscous streams hang from their nozzle (see NozzleSource.hold_particles)."""
+        if self.viscosity is None or not self.sources:
+            return
+        on = [s for s in self.sources if s.active(self.t)]
+        for s in on:
+            s.hold_particles(self.p, self.dx)
+        if bool(on) != self._held_on or (on and self.viscosity.n_held == 0):
+            if on:
+                parts = [s.held_faces(self.grid) for s in on]
+                self.viscosity.set_hold(np.concatenate([i for i, _ in parts]), np.concatenate([v for _, v in parts]))
+            else:
+                self.viscosity.set_hold()
+            self._held_on = bool(on)
 
     def _check_state(self):
         s, bad = self.p.speed_stats()

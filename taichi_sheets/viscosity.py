@@ -168,6 +168,18 @@ def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray
             diag[fi] = d
 
 
+@ti.kernel
+def _hold(dim: ti.template(), u: ti.types.ndarray(), mask: ti.types.ndarray(), val: ti.types.ndarray(), resf: ivec3,
+          diag: ti.types.ndarray()):
+    """Held faces (a nozzle's mouth) take their value and leave the unknowns (Dirichlet)."""
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            if mask[f * dim + a] != 0:
+                u[I][a] = val[f * dim + a]
+                diag[f * dim + a] = 0.0
+
+
 @ti.func
 def _tangential(dim: ti.template(), x: ti.template(), w: ti.template(), I, a: ti.template(), b: ti.template(),
                 res, resf, slip):
@@ -328,10 +340,24 @@ class ViscositySolver:
         self.tc = ti.Vector.ndarray(self.dim, ti.f64, grid.nc)  # cell stresses
         self.te = ti.Vector.ndarray(2 * ne, ti.f64, ncf)        # edge stresses, per equation
         self.ustar = ti.ndarray(ti.f64, n)            # u* as a flat vector
+        self.hold_mask = ti.ndarray(ti.i32, n)        # 1: face held at hold_val (a nozzle's mouth)
+        self.hold_val = ti.ndarray(ti.f32, n)         # the held faces' velocity (m/s)
+        self.n_held = 0
         self.cg = PCG(n, parallel=True)
         self.n = n
         self._res = res
         self.last = dict(iters=0, residual=0.0, converged=True)
+
+    def set_hold(self, idx=None, val=None) -> None:
+        """Hold these flat face indices at these velocities in every solve (None: hold nothing)."""
+        mask = np.zeros(self.n, np.int32)
+        vals = np.zeros(self.n, np.float32)
+        if idx is not None and len(idx):
+            mask[idx] = 1
+            vals[idx] = val
+        self.hold_mask.from_numpy(mask)
+        self.hold_val.from_numpy(vals)
+        self.n_held = int(mask.sum())
 
     def set_viscosity(self, mu: float) -> None:
         self.mu.fill(float(mu))
@@ -348,6 +374,8 @@ class ViscositySolver:
         _fractions(dim, g.rho, g.solid_cell, g.res3, self.vol)
         _weights(dim, lap, self.vol, g.solid_cell, self.mu, g.w, g.res3, self.resf, slip, coef, MIN_DIAG,
                  self.vcm, self.ve, self.vf, self.diag)
+        if self.n_held:
+            _hold(dim, g.u, self.hold_mask, self.hold_val, self.resf, self.diag)
         umax = float(_gather(dim, g.u, self.diag, self.resf, self.ustar))
         cg = self.cg
         _stress(dim, lap, self.ustar, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te)

@@ -99,3 +99,21 @@ def test_bad_viscosity_settings_name_themselves():
         apply_overrides(SolverParams(), {"viscosity.method": "magic"})
     with pytest.raises(ConfigError, match="viscosity.enabled"):
         apply_overrides(SolverParams(), {"viscosity.enabled": "maybe"})
+
+
+def test_a_viscous_stream_hangs_from_its_nozzle():
+    """The nozzle holds the liquid in its mouth (a Dirichlet condition of the viscous solve), so a thick
+    stream is carried by its own viscous tension instead of falling freely: without the hold the
+    draft honey rope reached 0.86 m/s within 0.15 s (free fall: g·t = 1.5 m/s)."""
+    from taichi_sheets.scene import Nozzle
+    mat = Liquid("honey", 1420.0, 150.0, 0.0)
+    U0 = 0.04
+    scene = Scene("pour", 2, (0.04, 0.05), emitters=[Nozzle((0.02, 0.045), (0.0, -U0), 0.005)], material=mat,
+                  frames=24, fps=24)
+    sim = Simulation(scene, res=32)
+    assert sim.viscous
+    for _ in range(4):
+        st = sim.step(1 / 24)
+    assert st["n_particles"] > 80                 # 8 layers of 12 released in 1/6 s
+    assert st["max_speed"] < 2 * U0, st            # hanging: near the nozzle's speed, not g·t = 1.6 m/s
+    assert st["visc_unconverged"] == 0
