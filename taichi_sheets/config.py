@@ -121,8 +121,18 @@ class CorrectionParams(Validated):
                                    doc="sharp-kernel support of the velocity re-sampling")
 
 
+class _Switch(Validated):
+    """A stage switched auto|true|false (`enabled`); the usual spellings of true and false are accepted."""
+
+    def __post_init__(self):
+        e = str(self.enabled).strip().lower()
+        e = {"1": "true", "yes": "true", "on": "true", "0": "false", "no": "false", "off": "false"}.get(e, e)
+        object.__setattr__(self, "enabled", e)
+        super().__post_init__()
+
+
 @dataclass(frozen=True)
-class ViscosityParams(Validated):
+class ViscosityParams(_Switch):
     """Implicit variational viscosity (SPEC §11, Batty & Bridson 2008); μ from the material."""
     prefix = "viscosity."
     enabled: str = param("auto", choices=("auto", "true", "false"),
@@ -137,11 +147,23 @@ class ViscosityParams(Validated):
                        doc="stop CG when max|residual| is below tol·max|u*| (m/s)")
     max_iters: int = param(2000, 1, 1000000, doc="CG iteration limit; reaching it is reported in stats")
 
-    def __post_init__(self):
-        e = str(self.enabled).strip().lower()
-        e = {"1": "true", "yes": "true", "on": "true", "0": "false", "no": "false", "off": "false"}.get(e, e)
-        object.__setattr__(self, "enabled", e)
-        super().__post_init__()
+
+@dataclass(frozen=True)
+class SurfaceTensionParams(_Switch):
+    """Surface tension as a ghost-fluid pressure jump σκ (SPEC §10); σ from the material."""
+    prefix = "surface_tension."
+    enabled: str = param("auto", choices=("auto", "true", "false"),
+                         doc="auto: where the grid Bond number ρgΔx²/σ is at most auto_bond")
+    auto_bond: float = param(1.0, 0.0, None, lo_open=True,
+                             doc="ρgΔx²/σ up to which `auto` turns tension on (1: the capillary length is a cell)")
+    max_curvature: float = param(1.0, 0.1, 10.0, unit="(d − 1)/Δx",
+                                 doc="clamp of |κ| (1: a drop two cells across); keeps lone particles stable")
+    flip_alpha_surface: float = param(0.5, 0.0, 1.0, doc="FLIP fraction of Eq. 16 within a cell of the surface "
+                                      "while tension acts (FLIP keeps its particle noise, which tension turns into "
+                                      "spurious currents of a static drop: 15 % of √(σ/ρR) at α = 0.95, ≤ 5 % at 0.5)")
+    smoothing: int = param(2, 1, 8, doc="passes of the 3^d surface-weighted average of κ (particle noise in ρ)")
+    cfl: float = param(1.0, 0.0, 2.0, lo_open=True, unit="× √(ρΔx³/(2πσ))",
+                       doc="the capillary time-step limit's factor (explicit tension, Brackbill et al. 1992)")
 
 
 @dataclass(frozen=True)
@@ -163,6 +185,7 @@ class SolverParams(Validated):
     sheets: SheetParams = field(default_factory=SheetParams)
     correction: CorrectionParams = field(default_factory=CorrectionParams)
     viscosity: ViscosityParams = field(default_factory=ViscosityParams)
+    surface_tension: SurfaceTensionParams = field(default_factory=SurfaceTensionParams)
 
 
 def parse_value(key: str, text: str, like: Any) -> Any:
@@ -233,4 +256,5 @@ def from_dict(d: dict) -> SolverParams:
     sh = SheetParams(**d.pop("sheets", {}))
     co = CorrectionParams(**d.pop("correction", {}))
     vi = ViscosityParams(**d.pop("viscosity", {}))
-    return SolverParams(pressure=pr, sheets=sh, correction=co, viscosity=vi, **d)
+    st = SurfaceTensionParams(**d.pop("surface_tension", {}))
+    return SolverParams(pressure=pr, sheets=sh, correction=co, viscosity=vi, surface_tension=st, **d)

@@ -253,3 +253,22 @@ def row_span_union(dim: ti.template(), G: ti.template(), r1, r2, Y, h, dx, res, 
             p0 = ti.min(p0, a0)
             p1 = ti.max(p1, a1)
     return p0, ti.max(p1, p0)
+
+
+@ti.func
+def depth(rho):
+    """Depth below a flat surface (in cells; < 0 outside) at which the quadratic B-spline density of a
+    half-space reads ρ: the inverse of its CDF, (t + 1.5)³/6 for t < −½, 0.5 + 0.75t − t³/3 for
+    |t| ≤ ½, 1 − (1.5 − t)³/6 for t > ½ (Newton on the middle piece). Clamped to ±1.5 where the
+    density is flat (0 or 1)."""
+    r = ti.min(ti.max(rho, 0.0), 1.0)
+    d = 0.0
+    if r <= 1.0 / 6.0:
+        d = ti.pow(6.0 * r, 1.0 / 3.0) - 1.5
+    elif r >= 5.0 / 6.0:
+        d = 1.5 - ti.pow(6.0 * (1.0 - r), 1.0 / 3.0)
+    else:
+        d = (r - 0.5) / 0.75
+        for _ in ti.static(range(3)):
+            d -= (0.5 + 0.75 * d - d * d * d / 3.0 - r) / (0.75 - d * d)
+    return d

@@ -33,6 +33,14 @@ def _theta(phi_l, phi_a, theta_min):
 
 
 @ti.func
+def _kappa_gamma(rho_a, rho_b, k_a, k_b):
+    """Curvature at the interface between two cells: that of the cell nearer the level ρ = ½ (κ from
+    the B-spline density is good within half a cell of the surface; a cell deeper than a cell has
+    a flat neighbour whose normal is undefined)."""
+    return k_a if ti.abs(rho_a - 0.5) <= ti.abs(rho_b - 0.5) else k_b
+
+
+@ti.func
 def _open(dim: ti.template(), ctype: ti.template(), I, a: ti.template(), res):
     """Face on the lower a-side of cell I joins two non-solid cells."""
     ok = I[a] >= 1 and I[a] <= res[a] - 1
@@ -43,9 +51,9 @@ def _open(dim: ti.template(), ctype: ti.template(), I, a: ti.template(), res):
 
 @ti.kernel
 def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(), w: ti.types.ndarray(),
-              u: ti.types.ndarray(), res: ivec3, theta_min: ti.f32, target: ti.f32, mtype: ti.types.ndarray(),
-              diag: ti.types.ndarray(), wlo: ti.types.ndarray(), b: ti.types.ndarray(),
-              umax: ti.types.ndarray()):
+              u: ti.types.ndarray(), res: ivec3, theta_min: ti.f32, target: ti.f32, kappa: ti.types.ndarray(),
+              jump: ti.f32, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
+              b: ti.types.ndarray(), umax: ti.types.ndarray()):
     umax[0] = 0.0
     for c in range(ncells(dim, res)):
         I = unlin(dim, c, res)
@@ -67,7 +75,12 @@ def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarr
                             if ti.static(side == 0):
                                 wl[a] = w[F][a]
                         elif tj == AIR:
-                            d += w[F][a] / _theta(phi_i, 0.5 - rho[lin(dim, J, res)], theta_min)
+                            j = lin(dim, J, res)
+                            th = _theta(phi_i, 0.5 - rho[j], theta_min)
+                            d += w[F][a] / th
+                            # surface tension: the liquid's pressure at the interface is σκ_Γ
+                            # (Kang, Fedkiw & Liu 2000), a known value moved to the right-hand side
+                            bb += ti.cast(w[F][a] / th * jump * _kappa_gamma(rho[c], rho[j], kappa[c], kappa[j]), ti.f64)
                     if _open(dim, ctype, F, a, res):
                         flux = w[F][a] * u[F][a]
                         bb += ti.cast(flux if side == 0 else -flux, ti.f64)
@@ -85,9 +98,10 @@ def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarr
 @ti.kernel
 def _update(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(),
             w: ti.types.ndarray(), q: ti.types.ndarray(), u: ti.types.ndarray(), valid: ti.types.ndarray(),
-            res: ivec3, theta_min: ti.f32):
-    """u ← u − ∇q on faces touching liquid (ghost values q_air = −q_liq(1 − θ)/θ), solid faces take
-    the solid's velocity (0), faces between air cells become invalid until extrapolated."""
+            res: ivec3, theta_min: ti.f32, kappa: ti.types.ndarray(), jump: ti.f32):
+    """u ← u − ∇q on faces touching liquid (ghost values q_air = q_liq + (q_Γ − q_liq)/θ with the
+    interface value q_Γ = jump·κ_Γ, 0 without surface tension), solid faces take the solid's velocity
+    (0), faces between air cells become invalid until extrapolated."""
     for I in ti.grouped(u):
         for a in ti.static(range(dim)):
             inrange = True
@@ -106,10 +120,14 @@ def _update(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarr
                         u[I][a] -= ti.cast(q[cr] - q[cl], ti.f32)
                         valid[I][a] = 1
                     elif tl == LIQUID:
-                        u[I][a] += ti.cast(q[cl], ti.f32) / _theta(0.5 - rho[cl], 0.5 - rho[cr], theta_min)
+                        th = _theta(0.5 - rho[cl], 0.5 - rho[cr], theta_min)
+                        qg = jump * _kappa_gamma(rho[cl], rho[cr], kappa[cl], kappa[cr])
+                        u[I][a] += (ti.cast(q[cl], ti.f32) - qg) / th
                         valid[I][a] = 1
                     elif tr == LIQUID:
-                        u[I][a] -= ti.cast(q[cr], ti.f32) / _theta(0.5 - rho[cr], 0.5 - rho[cl], theta_min)
+                        th = _theta(0.5 - rho[cr], 0.5 - rho[cl], theta_min)
+                        qg = jump * _kappa_gamma(rho[cr], rho[cl], kappa[cr], kappa[cl])
+                        u[I][a] += (qg - ti.cast(q[cr], ti.f32)) / th
                         valid[I][a] = 1
                     else:
                         valid[I][a] = 0
@@ -382,6 +400,10 @@ class PressureSolver:
         self.b = self.cg.b
         self.part = ti.ndarray(ti.f64, total // BLOCK + 2)
         self._umax = ti.ndarray(ti.f32, 1)
+        self.kappa = ti.ndarray(ti.f32, nc)      # interface curvature at cell centres (1/m), surface tension
+        self.kappa.fill(0.0)
+        self.jump = 0.0                          # σ·dt/(ρΔx): q_Γ = jump·κ (0: no surface tension)
+        self.jump_scale = 0.0                    # max |q_Γ| (m/s): sets the CG tolerance's scale too
         # PI volume controller state (SPEC §1.9)
         self.V0: float | None = None
         self.y = 0.0
@@ -411,16 +433,17 @@ class PressureSolver:
         touching liquid."""
         g = self.grid
         _assemble(self.dim, g.ctype, g.rho, g.w, g.u, g.res3, self.params.theta_min, target * g.dx,
-                  self.mtype, self.diag, self.wlo, self.b, self._umax)
+                  self.kappa, self.jump, self.mtype, self.diag, self.wlo, self.b, self._umax)
         return float(self._umax.to_numpy()[0])
 
     def project(self, dt: float) -> dict:
         g = self.grid
         c = self._volume_target(dt)
         umax = self.assemble(dt, c)
-        tol = self.params.tol * max(umax, 1e-6)
+        tol = self.params.tol * max(umax, self.jump_scale, 1e-6)
         iters, res = self.solve(tol)
-        _update(self.dim, self.mtype, g.ctype, g.rho, g.w, self.q, g.u, g.valid, g.res3, self.params.theta_min)
+        _update(self.dim, self.mtype, g.ctype, g.rho, g.w, self.q, g.u, g.valid, g.res3, self.params.theta_min,
+                self.kappa, self.jump)
         self.last.update(iters=iters, residual=res, target=c)
         return self.last
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, backend, viscosity
+from . import __version__, backend, surface_tension, viscosity
 from . import io as cache
 from .config import SolverParams, apply_overrides, check_value, parse_value, to_dict
 from .errors import ConfigError
@@ -131,7 +131,13 @@ def run(s: RunSettings) -> Path:
         "physics": {"viscosity": {"enabled": sim.viscous, "why": sim.viscosity_reason,
                                   "fourier_number": viscosity.fourier_number(
                                       scene.material.viscosity / scene.material.density, sim.dx,
-                                      scene.frames / scene.fps)}},
+                                      scene.frames / scene.fps)},
+                    "surface_tension": {"enabled": sim.tension_on, "why": sim.tension_reason,
+                                        "bond_number": surface_tension.bond_number(
+                                            scene.material.density, scene.material.surface_tension,
+                                            params.gravity, sim.dx),
+                                        "capillary_dt_s": surface_tension.capillary_dt(
+                                            scene.material.density, scene.material.surface_tension, sim.dx)}},
     }
     cache.write_json(meta_path, meta)
     from .pictures import PictureSettings, Pictures

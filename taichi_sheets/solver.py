@@ -9,7 +9,7 @@ import numpy as np
 import taichi as ti
 
 from . import advect as advection
-from . import backend, extrapolate, forces, transfer, viscosity
+from . import backend, extrapolate, forces, surface_tension, transfer, viscosity
 from .config import SolverParams
 from .correction import Correction
 from .emitters import NozzleSource
@@ -23,7 +23,7 @@ from .sheets import Sheets
 from .shapes import union_sdf
 
 STAGES = ("emit", "sort", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "viscosity",
-          "pressure", "extrapolate", "g2p", "advect")
+          "tension", "pressure", "extrapolate", "g2p", "advect")
 
 
 def grid_resolution(size, res: int) -> tuple[float, tuple[int, ...]]:
@@ -95,6 +95,13 @@ class Simulation:
         if self.viscous:                                             # SPEC §11, only where it matters
             self.viscosity = viscosity.ViscositySolver(self.grid, params.viscosity, self.atomic)
             self.viscosity.set_viscosity(mat.viscosity)
+        self.tension = None
+        self.tension_on, self.tension_reason = surface_tension.needed(
+            params.surface_tension, mat.density, mat.surface_tension, params.gravity, self.dx)
+        if self.tension_on:                                          # SPEC §10, only where it matters
+            self.tension = surface_tension.SurfaceTension(self.grid, params.surface_tension, mat.density,
+                                                          mat.surface_tension)
+        self._dt_by = "cfl"
         self._held_on = False  # nozzles hold their mouth's faces in the viscous solve while they pour
         self.t = 0.0
         self.frame = 0
@@ -115,13 +122,17 @@ class Simulation:
 
     # -- stepping --------------------------------------------------------------------------------
     def dt_limit(self) -> float:
-        """SPEC §1: CFL·Δx/max|u| and the gravity limit 0.5·√(Δx/g)."""
+        """SPEC §1: CFL·Δx/max|u|, the gravity limit 0.5·√(Δx/g) and, with surface tension, the
+        capillary limit √(ρΔx³/(2πσ)) (§10); `_dt_by` names the one that set dt."""
         prm = self.params
         speed = max(self._speed, max((s.speed for s in self.sources), default=0.0))
-        lim = prm.cfl * self.dx / speed if speed > 0 else math.inf
+        lims = {"cfl": prm.cfl * self.dx / speed if speed > 0 else math.inf}
         if prm.gravity > 0:
-            lim = min(lim, 0.5 * math.sqrt(self.dx / prm.gravity))
-        return lim
+            lims["gravity"] = 0.5 * math.sqrt(self.dx / prm.gravity)
+        if self.tension is not None:
+            lims["capillary"] = self.tension.dt_limit()
+        self._dt_by = min(lims, key=lims.get)
+        return lims[self._dt_by]
 
     def step(self, frame_dt: float) -> dict:
         """Advance by frame_dt seconds in substeps that end exactly on the frame boundary."""
@@ -130,14 +141,17 @@ class Simulation:
         t_end = self.t + frame_dt
         n_sub, iters, self._frame_cfl = 0, 0, 0.0
         self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
+        self._frame_dt_by = {}
         wall = time.perf_counter()
         while self.t < t_end - 1e-12 * max(1.0, t_end):
             remain = t_end - self.t
             dt = self.dt_limit()
+            by = self._dt_by
             if remain <= dt:
-                dt = remain
+                dt, by = remain, "frame"
             elif remain < 2 * dt:
-                dt = 0.5 * remain  # avoid a sliver of a last substep
+                dt, by = 0.5 * remain, "frame"  # avoid a sliver of a last substep
+            self._frame_dt_by[by] = self._frame_dt_by.get(by, 0) + 1
             self.substep(dt)
             n_sub += 1
             iters += self.pressure.last["iters"]
@@ -169,6 +183,7 @@ class Simulation:
 
     def substep(self, dt: float) -> None:
         p, g, prm = self.p, self.grid, self.params
+        self.last_dt = dt
         with self._stage("emit"):
             self._emit(dt)
             self._hold_nozzles()
@@ -193,6 +208,9 @@ class Simulation:
         if self.viscosity is not None:
             with self._stage("viscosity"):                             # implicit 2μD(u), Batty & Bridson
                 self.viscosity.solve(dt, self.scene.material.density)
+        if self.tension is not None:
+            with self._stage("tension"):                               # §10: p_liquid = σκ at the surface
+                self.tension.apply(self.pressure, dt)
         with self._stage("pressure"):
             if self.pressure.V0 is None:
                 self.pressure.V0 = self.pressure.volume()
@@ -200,7 +218,8 @@ class Simulation:
         with self._stage("extrapolate"):
             extrapolate.extrapolate(g, prm.extrapolation_layers)       # §1.10
         with self._stage("g2p"):
-            transfer.g2p(p, g, prm.flip_alpha)                         # Eq. 16
+            transfer.g2p(p, g, prm.flip_alpha,                         # Eq. 16 (PIC-er at a tense surface)
+                         prm.surface_tension.flip_alpha_surface if self.tension is not None else None)
         with self._stage("advect"):
             advection.advect(p, g, dt)                                 # RK2, push out of solids
         s0 = self._speed
@@ -292,6 +311,8 @@ class Simulation:
             "n_thin": self.sheets.n_thin() if self.p.n and (self.params.sheets.enabled or
                                                            self.params.correction.enabled) else 0,
             **self._take_frame_counts(),
+            "dt_limit": max(getattr(self, "_frame_dt_by", {}) or {"cfl": 0}, key=lambda k: self._frame_dt_by.get(k, 0)),
+            "dt_limits": dict(getattr(self, "_frame_dt_by", {})),
             **(getattr(self, "_frame_visc", dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0))
                if self.viscous else {}),
         }

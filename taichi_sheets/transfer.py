@@ -14,6 +14,7 @@ import taichi as ti
 from .funcs import inside, ivec3, lin, ncells, sample_velocity, w_sharp
 
 STENCIL_REACH = 2       # cells a particle's writes reach along the slab axis (faces and centres)
+SURFACE_RHO = 0.95      # a cell whose B-spline density is below this lies within ~1 cell of the surface
 
 
 @ti.func
@@ -156,12 +157,20 @@ def _finish(dim: ti.template(), u: ti.types.ndarray(), uw: ti.types.ndarray(), w
 
 @ti.kernel
 def _g2p(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti.i32, u: ti.types.ndarray(),
-         u_old: ti.types.ndarray(), dx: ti.f32, res: ivec3, alpha: ti.f32):
+         u_old: ti.types.ndarray(), dx: ti.f32, res: ivec3, alpha: ti.f32, rho: ti.types.ndarray(),
+         alpha_surface: ti.f32):
     for p in range(n):
         un = sample_velocity(dim, u, x[p], dx, res)
         uo = sample_velocity(dim, u_old, x[p], dx, res)
+        a = alpha
+        if alpha_surface != alpha:
+            I = ti.Vector([0] * dim)
+            for b in ti.static(range(dim)):
+                I[b] = ti.min(ti.max(ti.cast(ti.floor(x[p][b] / dx), ti.i32), 0), res[b] - 1)
+            if rho[lin(dim, I, res)] < SURFACE_RHO:
+                a = alpha_surface
         # Eq. 16: u_p ← α(u_p + Δu_grid) + (1 − α)·u_grid
-        v[p] = alpha * (v[p] + un - uo) + (1.0 - alpha) * un
+        v[p] = a * (v[p] + un - uo) + (1.0 - a) * un
 
 
 def stencil(support: float, level_max: int, dim: int) -> int:
@@ -202,5 +211,8 @@ def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved:
     _finish(dim, grid.u, grid.uw, grid.w, grid.valid)
 
 
-def g2p(p, grid, alpha: float) -> None:
-    _g2p(grid.dim, p.x, p.v, p.n, grid.u, grid.u_old, grid.dx, grid.res3, alpha)
+def g2p(p, grid, alpha: float, alpha_surface: float | None = None) -> None:
+    """Eq. 16; particles in cells within about a cell of the surface (ρ < SURFACE_RHO) take
+    `alpha_surface` instead (surface tension acts on FLIP's particle noise there)."""
+    _g2p(grid.dim, p.x, p.v, p.n, grid.u, grid.u_old, grid.dx, grid.res3, alpha, grid.rho,
+         alpha if alpha_surface is None else alpha_surface)

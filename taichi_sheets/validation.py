@@ -194,3 +194,86 @@ def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revo
                 momentum_ratio=Lz() / L0, drift_per_rev=(1.0 - Lz() / L0) / revolutions,
                 dt_over_viscous_limit=min(dts) / (mat.density * sim.dx ** 2 / viscosity),
                 cg_iters=iters, wall_s=time.perf_counter() - t_start)
+
+
+def _drop_sim(dim: int, cells_per_diameter: int, sets: dict, R: float = 0.005, sigma: float = 0.0728,
+              rho: float = 1000.0, box: float = 2.5):
+    """A drop of radius R (water's σ and ρ) at the centre of a box `box` diameters wide, no gravity."""
+    from .config import apply_overrides
+    from .materials import Liquid
+    from .scene import LiquidBody, Scene
+    from .shapes import Sphere
+    from .solver import Simulation
+    L = box * 2 * R
+    c = (0.5 * L,) * dim
+    scene = Scene("drop", dim, (L,) * dim, liquids=[LiquidBody(Sphere(c, R))], material=Liquid("w", rho, 1e-3, sigma))
+    prm = apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true",
+                                                      "viscosity.enabled": "false", **sets})
+    return Simulation(scene, prm, res=int(round(box * cells_per_diameter))), np.array(c)
+
+
+def static_drop(dim: int = 2, cells_per_diameter: int = 16, sets: dict | None = None) -> dict:
+    """Laplace's law (SPEC §10): inside a drop at rest the pressure exceeds the outside's by σ/R (2D)
+    or 2σ/R (3D). Runs one capillary time √(ρR³/σ); reports the pressure jump's error (mean over the
+    liquid cells within R/2 of the centre, at the last substep of each of the last five tenths: the
+    largest deviation) and the spurious currents after one capillary time: the largest particle
+    and grid speeds then, relative to √(σ/(ρR))."""
+    R, sigma, rho = 0.005, 0.0728, 1000.0
+    t_start = time.perf_counter()
+    sim, c = _drop_sim(dim, cells_per_diameter, sets or {})
+    tc = math.sqrt(rho * R ** 3 / sigma)
+    U = math.sqrt(sigma / (rho * R))
+    cc = sim.grid.cell_centres()
+    inner = np.linalg.norm(cc - c, axis=1) < 0.5 * R
+    spur_p = spur_g = 0.0
+    dps = []
+    for k in range(10):
+        st = sim.step(tc / 10)
+        if k == 9:
+            spur_p = st["max_speed"] / U
+            spur_g = float(np.abs(sim.grid.u.to_numpy()).max()) / U
+        if k >= 5:
+            q = sim.pressure.q.to_numpy()
+            liq = inner & (sim.pressure.mtype.to_numpy()[:sim.grid.nc] == 1)
+            dps.append(float(q[liq].mean()) * rho * sim.dx / sim.last_dt)
+    exact = (dim - 1) * sigma / R
+    return dict(case="static_drop", dim=dim, cells_per_diameter=cells_per_diameter, dp_pa=dps[-1], dp_exact_pa=exact,
+                dp_error=dps[-1] / exact - 1.0, dp_error_max=max(abs(d / exact - 1.0) for d in dps),
+                spurious_particles=spur_p, spurious_grid=spur_g, dt_limit=st["dt_limit"],
+                wall_s=time.perf_counter() - t_start)
+
+
+def oscillating_drop(dim: int = 2, cells_per_diameter: int = 16, eps: float = 0.1, periods: float = 2.0,
+                     sets: dict | None = None) -> dict:
+    """Mode-2 capillary oscillation of a drop (Rayleigh; SPEC §10): ω² = 6σ/(ρR³) in 2D, 8σ/(ρR³) in
+    3D (inviscid). Started round with the mode's potential flow u = ∇(A(x² − y²)), amplitude ε·R; the
+    deformation D(t) = ⟨x² − y²⟩ of the particles is fitted with a·sin(ωt + φ)·e^{−γt} + c over
+    `periods` periods. Returns ω/ω_exact, the period's error and the fitted damping γ."""
+    from scipy.optimize import curve_fit
+    R, sigma, rho = 0.005, 0.0728, 1000.0
+    t_start = time.perf_counter()
+    sim, c = _drop_sim(dim, cells_per_diameter, sets or {})
+    om = math.sqrt((6.0 if dim == 2 else 8.0) * sigma / (rho * R ** 3))
+    T = 2 * math.pi / om
+    A = 0.5 * eps * om
+    d = sim.p.numpy()
+    r = d["x"] - c
+    v = np.zeros_like(r)
+    v[:, 0], v[:, 1] = 2 * A * r[:, 0], -2 * A * r[:, 1]
+    d["v"] = v
+    sim.p.load(d)
+    sim._speed = float(np.abs(v).max())
+    n = int(30 * periods)
+    ts, Ds = [0.0], [0.0]
+    for _ in range(n):
+        sim.step(periods * T / n)
+        q = sim.p.numpy()["x"]
+        rr = q - q.mean(0)
+        ts.append(sim.t)
+        Ds.append(float(np.mean(rr[:, 0] ** 2 - rr[:, 1] ** 2)))
+    ts, Ds = np.array(ts), np.array(Ds)
+    f = lambda t, a, w, ph, g, c0: a * np.sin(w * t + ph) * np.exp(-g * t) + c0  # noqa: E731
+    p, _ = curve_fit(f, ts, Ds, p0=[max(abs(Ds.max()), 1e-12), om, 0.0, 0.0, 0.0], maxfev=20000)
+    return dict(case="oscillating_drop", dim=dim, cells_per_diameter=cells_per_diameter, eps=eps,
+                omega_ratio=float(p[1] / om), period_error=float(om / p[1] - 1.0), damping_per_s=float(p[3]),
+                wall_s=time.perf_counter() - t_start)

@@ -24,7 +24,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .funcs import inside, ivec3, lin, ncells, unit, unlin
+from .funcs import depth, inside, ivec3, lin, ncells, unit, unlin
 from .linsolve import PCG
 from .linsolve.cg import BLOCK
 
@@ -71,20 +71,11 @@ def _cell(dim: ti.template(), I, res):
 
 @ti.func
 def _fraction(rho):
-    """Liquid fraction of a cell-sized box centred where the B-spline density reads ρ. For a flat
-    surface ρ is the quadratic B-spline's CDF of the depth d (in cells) below the surface, which
-    reads 0.5 + 0.75d − d³/3 for |d| ≤ ½; inverted (Newton), the box holds d + ½ of liquid. So the
+    """Liquid fraction of a cell-sized box centred where the B-spline density reads ρ: for a flat
+    surface the box holds depth(ρ) + ½ (funcs.depth inverts the density's profile). So the
     fractions end where the particles end, as Batty & Bridson's level-set fractions do; the smeared
     density itself would give the air beyond the particles mass and pull momentum out of the liquid."""
-    v = 0.0
-    if rho >= 5.0 / 6.0:
-        v = 1.0
-    elif rho > 1.0 / 6.0:
-        d = (rho - 0.5) / 0.75
-        for _ in ti.static(range(3)):
-            d -= (0.5 + 0.75 * d - d * d * d / 3.0 - rho) / (0.75 - d * d)
-        v = ti.min(ti.max(d + 0.5, 0.0), 1.0)
-    return v
+    return ti.min(ti.max(depth(rho) + 0.5, 0.0), 1.0)
 
 
 @ti.kernel

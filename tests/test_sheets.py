@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from taichi_sheets.config import CorrectionParams, SheetParams, SolverParams
+from taichi_sheets.config import CorrectionParams, SheetParams, SolverParams, SurfaceTensionParams
 from taichi_sheets.grid import Grid
 from taichi_sheets.neighbors import CellSort
 from taichi_sheets.particles import INSERTED, SURFACE, THIN, Particles
@@ -14,6 +14,9 @@ from taichi_sheets.scenes import load_scene
 from taichi_sheets.sheets import Sheets
 from taichi_sheets.solver import Simulation
 from taichi_sheets.validation import sheet_coverage
+
+# these tests measure the sheet method alone; tension and sheets together: test_surface_tension.py
+NO_TENSION = SurfaceTensionParams(enabled="false")
 
 DX = 0.01
 D0 = 0.5 * DX
@@ -181,7 +184,7 @@ def test_insertion_fills_a_separating_gap_and_never_an_approaching_one():
 
 def _splash(dim=2, res=32, **sheet_kw):
     sc = load_scene("crown", dim=dim)
-    prm = SolverParams(sheets=SheetParams(**sheet_kw))
+    prm = SolverParams(sheets=SheetParams(**sheet_kw), surface_tension=NO_TENSION)
     return Simulation(sc, prm, res=res)
 
 
@@ -206,7 +209,7 @@ def test_skipped_particles_are_interior_and_the_gathered_density_is_eq12():
     one-particle Eq. 12 gather away from the walls, and skipping changes no flag but those few."""
     import taichi_sheets.sheets as S
     from taichi_sheets.density import Density
-    sim = Simulation(load_scene("drop", dim=3), res=24)
+    sim = Simulation(load_scene("drop", dim=3), SolverParams(surface_tension=NO_TENSION), res=24)
     for f in range(4):   # the drop has hit the pool
         sim.step(1 / 48.0)
     sim.cells_sort.sort(sim.p)
@@ -253,7 +256,7 @@ def _free_sheet(insert: bool, correction: bool = True, steps: int = 60):
     L = 0.32
     sc = Scene("free-sheet", 3, (L, L, L), liquids=[])
     prm = SolverParams(gravity=0.0, alpha_liquid=0.6, sheets=SheetParams(enabled=insert),
-                       correction=CorrectionParams(enabled=correction))
+                       correction=CorrectionParams(enabled=correction), surface_tension=NO_TENSION)
     sim = Simulation(sc, prm, res=32, seed=1)
     c = np.full(3, 0.5 * L)
     x = plane(40, D0, c)
@@ -284,7 +287,7 @@ def test_unsupported_sheet_tears_without_insertion_is_held_with_it_and_still_rup
 
 def test_sheet_scene_particle_count_stays_bounded():
     sc = load_scene("sheet", dim=3)
-    sim = Simulation(sc, res=20)
+    sim = Simulation(sc, SolverParams(surface_tension=NO_TENSION), res=20)
     steps, counts = 0, []
     while steps < 500:
         st = sim.step(1 / sc.fps)
