@@ -314,7 +314,7 @@ def main(args) -> None:
 
 def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int = 6) -> dict:
     """The viscous solve's cost against the pressure solve's on the same grid (a honey blob landed on
-    the floor, 3D, `res` cells across), and speed against error of the viscosity cases (Nusselt film,
+    the floor, 3D, `res` cells across; multigrid and Jacobi preconditioners), and speed against error of the viscosity cases (Nusselt film,
     rotating blob) at three resolutions, in the validation report's format (`validation.json` rows)."""
     import taichi as ti
 
@@ -325,13 +325,14 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
     from .solver import Simulation
     from .validation import nusselt_film, rotating_blob
     cost = []
-    for mu in (HONEY.viscosity, 150.0):
+    for mu, pc in ((HONEY.viscosity, "multigrid"), (150.0, "multigrid"), (HONEY.viscosity, "jacobi"), (150.0, "jacobi")):
         mat = Liquid("honey", HONEY.density, mu, HONEY.surface_tension, HONEY.color)
         L = 0.04
         scene = Scene("honey-blob", 3, (L, 0.75 * L, L), liquids=[LiquidBody(Sphere((0.5 * L, 0.3 * L, 0.5 * L),
                                                                                     0.25 * L))],
                       material=mat, frames=10, fps=10)
-        sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="true")), res=res_cells)
+        sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="true", preconditioner=pc)),
+                         res=res_cells)
         sim.step(0.05)  # compile, fall and land
         sim.profile = True
         dt = sim.dt_limit()
@@ -347,7 +348,7 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
             prs.append(sim.timers["pressure"] - before["pressure"])
             vit.append(sim.viscosity.last["iters"])
             pit.append(sim.pressure.last["iters"])
-        cost.append(dict(mu_pa_s=mu, cells=list(sim.cells), particles=sim.p.n, dt_s=dt,
+        cost.append(dict(mu_pa_s=mu, preconditioner=pc, cells=list(sim.cells), particles=sim.p.n, dt_s=dt,
                          dt_over_viscous_limit=dt / (mat.density * sim.dx ** 2 / mu),
                          substep_s=float(np.median(tot)), viscosity_s=float(np.median(vis)),
                          pressure_s=float(np.median(prs)), viscosity_iters=float(np.median(vit)),
@@ -367,10 +368,10 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
     ]
     res = {"benchmark": "viscosity", "machine": _machine(arch), "cost": cost, "cases": cases}
     print(f"\nviscous solve vs pressure solve, 3D honey blob on the floor, backend {arch} (medians of {substeps})")
-    print(f"{'μ Pa·s':>7} {'cells':>14} {'dt/limit':>8} {'visc ms':>8} {'iters':>6} {'press ms':>8} {'iters':>6} "
-          f"{'ratio':>6}")
+    print(f"{'μ Pa·s':>7} {'precond':>9} {'cells':>14} {'dt/limit':>8} {'visc ms':>8} {'iters':>6} {'press ms':>8} "
+          f"{'iters':>6} {'ratio':>6}")
     for c in cost:
-        print(f"{c['mu_pa_s']:>7g} {str(tuple(c['cells'])):>14} {c['dt_over_viscous_limit']:>8.0f} "
+        print(f"{c['mu_pa_s']:>7g} {c['preconditioner']:>9} {str(tuple(c['cells'])):>14} {c['dt_over_viscous_limit']:>8.0f} "
               f"{1000 * c['viscosity_s']:>8.1f} {c['viscosity_iters']:>6.0f} {1000 * c['pressure_s']:>8.1f} "
               f"{c['pressure_iters']:>6.0f} {c['ratio']:>6.2f}")
     for case in cases:

@@ -146,6 +146,10 @@ class ViscosityParams(_Switch):
     tol: float = param(1e-5, 0.0, 1e-1, lo_open=True, unit="× max|u|",
                        doc="stop CG when max|residual| is below tol·max|u*| (m/s)")
     max_iters: int = param(2000, 1, 1000000, doc="CG iteration limit; reaching it is reported in stats")
+    preconditioner: str = param("jacobi", choices=("jacobi", "multigrid"),
+                                doc="CG preconditioner: the diagonal, or a V-cycle per velocity component (1.6x "
+                                "fewer iterations on a 3D honey blob but 2x slower there; 1.4-1.8x faster on "
+                                "the 2D film and rotation cases)")
 
 
 @dataclass(frozen=True)

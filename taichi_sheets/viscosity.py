@@ -25,8 +25,9 @@ import numpy as np
 import taichi as ti
 
 from .funcs import depth, inside, ivec3, lin, ncells, unit, unlin
-from .linsolve import PCG
+from .linsolve import PCG, jacobi
 from .linsolve.cg import BLOCK
+from .linsolve.multigrid import hierarchy, vcycle
 
 MIN_DIAG = 1e-12  # faces whose row is this close to zero touch no liquid: not unknowns
 
@@ -291,6 +292,133 @@ def _scatter(dim: ti.template(), q: ti.types.ndarray(), vf: ti.types.ndarray(), 
                 u[I][a] += ti.cast(q[f * dim + a], ti.f32)
 
 
+# --- multigrid preconditioner: one scalar hierarchy per component -------------------------------
+# The preconditioner is a V-cycle of each component's own block of V_f + K (its couplings to the
+# same component's neighbours: 2μV_c along its axis, μV_e across, the latter ×2 for the Laplacian);
+# the blocks are SPD, so the block-diagonal V-cycle is a fixed SPD operator, as CG needs. Coarse levels
+# average the fine couplings across each coarse face and keep 4× the mean mass (the restriction
+# carries 4/2^d: the couplings stay in the fine level's units), walls' ghost terms 2× the mean.
+
+@ti.kernel
+def _mg_fine(dim: ti.template(), laplacian: ti.template(), offs: ivec3, res: ivec3, resf: ivec3,
+             vcm: ti.types.ndarray(), ve: ti.types.ndarray(), vf: ti.types.ndarray(), vdiag: ti.types.ndarray(),
+             coef: ti.f32, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
+             mass: ti.types.ndarray(), extra: ti.types.ndarray()):
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            o = offs[a] + f
+            wl = ti.Vector([0.0] * dim)
+            t = 0
+            if vdiag[f * dim + a] > 0.0:
+                t = 1
+                for b in ti.static(range(dim)):
+                    if I[b] >= 1:
+                        J = I - unit(dim, b)
+                        if vdiag[lin(dim, J, resf) * dim + a] > 0.0:
+                            if ti.static(b == a):
+                                wl[b] = 2.0 * coef * vcm[lin(dim, J, res)]
+                            else:
+                                wl[b] = (2.0 if ti.static(laplacian) else 1.0) * coef * ve[f][a + b - 1]
+            mtype[o] = t
+            wlo[o] = wl
+            mass[o] = vf[f * dim + a] if t == 1 else 0.0
+            diag[o] = vdiag[f * dim + a] if t == 1 else 0.0
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            o = offs[a] + f
+            e = 0.0
+            if mtype[o] == 1:
+                s = 0.0
+                for b in ti.static(range(dim)):
+                    s += wlo[o][b]
+                    if I[b] + 1 < resf[b]:
+                        s += wlo[offs[a] + lin(dim, I + unit(dim, b), resf)][b]
+                e = ti.max(diag[o] - mass[o] - s, 0.0)
+            extra[o] = e
+
+
+@ti.kernel
+def _mg_coarsen(dim: ti.template(), offf: ti.i32, resf: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(),
+                diag: ti.types.ndarray(), wlo: ti.types.ndarray(), mass: ti.types.ndarray(), extra: ti.types.ndarray()):
+    nch = 2.0 ** dim
+    for c in range(ncells(dim, resc)):
+        J = unlin(dim, c, resc)
+        t = 0
+        m = 0.0
+        x = 0.0
+        for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+            I = 2 * J + o
+            if inside(dim, I, resf):
+                i = offf + lin(dim, I, resf)
+                if mtype[i] == 1:
+                    t = 1
+                    m += mass[i]
+                    x += extra[i]
+        mtype[offc + c] = t
+        mass[offc + c] = 4.0 * m / nch
+        extra[offc + c] = 2.0 * x / nch
+    for c in range(ncells(dim, resc)):
+        J = unlin(dim, c, resc)
+        wl = ti.Vector([0.0] * dim)
+        if mtype[offc + c] == 1:
+            for a in ti.static(range(dim)):
+                if J[a] >= 1:
+                    if mtype[offc + lin(dim, J - unit(dim, a), resc)] == 1:
+                        s = 0.0
+                        for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+                            if ti.static(o[a] == 0):
+                                I = 2 * J + o
+                                if inside(dim, I, resf):
+                                    s += wlo[offf + lin(dim, I, resf)][a]
+                        wl[a] = s / (nch / 2.0)
+        wlo[offc + c] = wl
+    for c in range(ncells(dim, resc)):
+        J = unlin(dim, c, resc)
+        d = 0.0
+        if mtype[offc + c] == 1:
+            d = mass[offc + c] + extra[offc + c]
+            for a in ti.static(range(dim)):
+                d += wlo[offc + c][a]
+                if J[a] + 1 < resc[a]:
+                    d += wlo[offc + lin(dim, J + unit(dim, a), resc)][a]
+        diag[offc + c] = d
+
+
+@ti.kernel
+def _to_mg(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
+           mb: ti.types.ndarray()):
+    for f in range(ncells(dim, resf)):
+        for a in ti.static(range(dim)):
+            o = offs[a] + f
+            mb[o] = ti.cast(r[f * dim + a], ti.f32) if mtype[o] == 1 else 0.0
+
+
+@ti.kernel
+def _from_mg(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
+             r: ti.types.ndarray(), z: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
+    """z ← the V-cycles' result (interleaved again); returns r·z."""
+    nf = ncells(dim, resf)
+    nb = (nf + BLOCK - 1) // BLOCK
+    for blk in range(nb):
+        acc = ti.cast(0.0, ti.f64)
+        for f in range(blk * BLOCK, ti.min(nf, (blk + 1) * BLOCK)):
+            for a in ti.static(range(dim)):
+                o = offs[a] + f
+                zz = ti.cast(0.0, ti.f64)
+                if mtype[o] == 1:
+                    zz = ti.cast(mx[o], ti.f64)
+                z[f * dim + a] = zz
+                acc += r[f * dim + a] * zz
+        part[blk] = acc
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot
+
+
 def fourier_number(nu: float, dx: float, duration: float) -> float:
     """Grid Fourier number ν·T/Δx²: how many cells² momentum diffuses over the scene's duration T."""
     return nu * duration / (dx * dx)
@@ -335,6 +463,18 @@ class ViscositySolver:
         self.hold_val = ti.ndarray(ti.f32, n)         # the held faces' velocity (m/s)
         self.n_held = 0
         self.cg = PCG(n, parallel=True)
+        # one multigrid hierarchy per component, all in one flat array (kernels compile once)
+        self.mg_levels, off = [], 0
+        for a in range(self.dim):
+            lv, off = hierarchy(list(self.resf[:self.dim]), off, dim=self.dim)
+            self.mg_levels.append(lv)
+        self.mg_offs = tuple(lv[0][0] for lv in self.mg_levels) + (0,) * (3 - self.dim)
+        self.mg_mtype = ti.ndarray(ti.i32, off)
+        self.mg_diag = ti.ndarray(ti.f32, off)
+        self.mg_wlo = ti.Vector.ndarray(self.dim, ti.f32, off)
+        self.mg_mass = ti.ndarray(ti.f32, off)
+        self.mg_extra = ti.ndarray(ti.f32, off)
+        self.mg_x, self.mg_b, self.mg_r = (ti.ndarray(ti.f32, off) for _ in range(3))
         self.n = n
         self._res = res
         self.last = dict(iters=0, residual=0.0, converged=True)
@@ -378,9 +518,22 @@ class ViscositySolver:
             return float(_apply(dim, False, s, self.vf, self.diag, g.w, self.tc, self.te, g.res3, self.resf, slip, coef,
                                 As, cg.part))
 
+        if prm.preconditioner == "multigrid":
+            _mg_fine(dim, lap, self.mg_offs, g.res3, self.resf, self.vcm, self.ve, self.vf, self.diag, coef,
+                     self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_mass, self.mg_extra)
+            for lv in self.mg_levels:
+                for (of, rf), (oc, rc) in zip(lv[:-1], lv[1:]):
+                    _mg_coarsen(dim, of, rf, oc, rc, self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_mass,
+                                self.mg_extra)
+        arrays = (self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_x, self.mg_b, self.mg_r)
+
         def precond(r, r32, z):
-            from .linsolve import jacobi
-            return jacobi(True, r, self.diag, z, self.n, cg.part)
+            if prm.preconditioner == "jacobi":
+                return jacobi(True, r, self.diag, z, self.n, cg.part)
+            _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
+            for lv in self.mg_levels:
+                vcycle(dim, lv, arrays, lambda l, lv=lv: int(np.prod(lv[l][1])) >= 60_000, 2, 0.67, 30)
+            return float(_from_mg(dim, self.mg_x, self.mg_offs, self.resf, self.mg_mtype, r, z, cg.part))
 
         tol = prm.tol * max(umax, 1e-6)
         iters, res = cg.solve(apply, precond, tol, prm.max_iters)

@@ -81,3 +81,26 @@ def test_bad_tension_settings_name_themselves():
         apply_overrides(SolverParams(), {"surface_tension.cfl": "5"})
     with pytest.raises(ConfigError, match="surface_tension.enabled"):
         apply_overrides(SolverParams(), {"surface_tension.enabled": "sometimes"})
+
+
+def test_blood_scene_is_a_50_microlitre_drop_with_tension_and_viscosity():
+    from taichi_sheets.demos import blood
+    sc = load_scene("blood", 3)
+    D = sc.params["diameter"]
+    assert abs(math.pi / 6 * D ** 3 - 50e-9) <= 0.05 * 50e-9          # 50 µL
+    assert 3.9 <= sc.params["impact_speed"] <= math.sqrt(2 * 9.81 * 1.0)  # 1 m, slowed by air drag
+    assert blood.impact_speed(3.0) < blood.V_TERMINAL
+    assert sc.res * D / sc.size[0] >= 12                                  # ≥ 12 cells across the drop
+    sim = Simulation(sc, res=sc.res // 4)
+    m0 = sim.p.total_mass()
+    for _ in range(2):
+        st = sim.step(1e-3)
+    assert np.isfinite(st["max_speed"])
+    assert abs(sim.p.total_mass() - m0) <= 1e-7 * m0  # insertion and removal: f32 masses, exact to round-off
+    # the default grid (12 cells across the drop): tension and viscosity on by their criteria
+    from taichi_sheets import viscosity
+    dx = sc.size[0] / sc.res
+    assert needed(SurfaceTensionParams(), 1060.0, 0.055, 9.81, dx)[0]
+    assert viscosity.needed(SolverParams().viscosity, 3.5e-3 / 1060.0, dx, sc.frames / sc.fps)[0]
+    with pytest.raises(Exception, match="height"):
+        load_scene("blood", 3, {"height": "10"})

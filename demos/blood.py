@@ -1,0 +1,43 @@
+"""A 50 µL drop of blood (4.6 mm) hits a floor after falling from `height` and spreads into a stain:
+a thin lamella with a rim, spines along its edge and satellite droplets, then recoil and settling
+(SPEC §10). Blood is Newtonian at impact shear rates (1060 kg/m³, 3.5 mPa·s, 0.055 N/m), so surface
+tension and the viscous solve (no-slip floor) both act: at the default 12 cells across the drop the
+grid Bond number ρgΔx²/σ is 0.03 and the grid Fourier number of viscosity ν·T/Δx² is ~0.7.
+
+The fall itself is not simulated: the drop starts just above the floor with the speed of a fall from
+`height` slowed by air drag (terminal speed of a 4.6 mm drop ≈ 8.5 m/s: v = v_t·√(1 − e^(−2gh/v_t²))).
+Impact Weber and Reynolds numbers at 1 m: We = ρv²D/σ ≈ 1500, Re = ρvD/μ ≈ 5800 (v ≈ 4.1 m/s) (a splashing
+impact on a smooth floor; the paper-free reference is forensic bloodstain spread, D_max/D ≈ 4-5)."""
+import math
+
+from taichi_sheets.materials import BLOOD
+from taichi_sheets.scene import LiquidBody, Scene
+from taichi_sheets.shapes import Sphere
+
+SUMMARY = "a 50 µL blood drop (4.6 mm) falls from 1 m onto a floor and spreads into a stain"
+V_TERMINAL = 8.5  # m/s, a 4.6 mm drop of blood in air
+
+
+def impact_speed(height: float) -> float:
+    """Speed after falling `height` m with quadratic air drag (terminal speed V_TERMINAL)."""
+    return V_TERMINAL * math.sqrt(1.0 - math.exp(-2.0 * 9.81 * height / V_TERMINAL ** 2))
+
+
+def build(dim: int = 3, diameter: float = 0.0046, height: float = 1.0, width: float = 10.0,
+          depth: float = 1.6) -> Scene:
+    """Drop `diameter` (m) after a fall of `height` (m, 0.05-3); domain `width` × `depth` drop
+    diameters (the lamella spreads to ~0.9·We^¼ ≈ 5.6 diameters, Clanet et al. 2004)."""
+    if not 0.05 <= height <= 3.0:
+        raise ValueError(f"height = {height} m is out of range: valid range [0.05, 3] m")
+    D = diameter
+    W, H = width * D, depth * D
+    v = impact_speed(height)
+    yc = 0.5 * D + 0.05 * D
+    if dim == 2:
+        size, c, vel = (W, H), (0.5 * W, yc), (0.0, -v)
+    else:
+        size, c, vel = (W, H, W), (0.5 * W, yc, 0.5 * W), (0.0, -v, 0.0)
+    return Scene("blood", dim, size, liquids=[LiquidBody(Sphere(c, 0.5 * D), vel)], material=BLOOD,
+                 res=120, frames=40, fps=1000.0, description=SUMMARY,
+                 params=dict(diameter=diameter, height=height, width=width, depth=depth, impact_speed=v),
+                 camera=dict(target=tuple(0.5 * s if i != 1 else 0.1 * H for i, s in enumerate(size))))
