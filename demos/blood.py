@@ -7,14 +7,19 @@ grid Bond number ρgΔx²/σ is 0.03 and the grid Fourier number of viscosity ν
 The fall itself is not simulated: the drop starts just above the floor with the speed of a fall from
 `height` slowed by air drag (terminal speed of a 4.6 mm drop ≈ 8.5 m/s: v = v_t·√(1 − e^(−2gh/v_t²))).
 Impact Weber and Reynolds numbers at 1 m: We = ρv²D/σ ≈ 1500, Re = ρvD/μ ≈ 5800 (v ≈ 4.1 m/s) (a splashing
-impact on a smooth floor; the paper-free reference is forensic bloodstain spread, D_max/D ≈ 4-5)."""
+impact on a smooth floor; the lamella should reach ~0.9·We^¼ ≈ 5.6 D, Clanet et al. 2004).
+
+Known gap (draft): the lamella soon thins below a cell; the thin-sheet stage keeps its particles, but
+the pressure solve, tension and viscosity act through the level set, which a sheet under ~2 cells
+thick does not reach, so the lamella flies on ballistically and over-spreads (to the walls, 5 D
+radius, by 8 ms) instead of forming a decelerating rim and recoiling."""
 import math
 
 from taichi_sheets.materials import BLOOD
 from taichi_sheets.scene import LiquidBody, Scene
 from taichi_sheets.shapes import Sphere
 
-SUMMARY = "a 50 µL blood drop (4.6 mm) falls from 1 m onto a floor and spreads into a stain"
+SUMMARY = "a 50 µL blood drop (4.6 mm) falls from 1 m onto a floor and spreads (draft: the lamella over-spreads)"
 V_TERMINAL = 8.5  # m/s, a 4.6 mm drop of blood in air
 
 

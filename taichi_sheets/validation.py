@@ -277,3 +277,38 @@ def oscillating_drop(dim: int = 2, cells_per_diameter: int = 16, eps: float = 0.
     return dict(case="oscillating_drop", dim=dim, cells_per_diameter=cells_per_diameter, eps=eps,
                 omega_ratio=float(p[1] / om), period_error=float(om / p[1] - 1.0), damping_per_s=float(p[3]),
                 wall_s=time.perf_counter() - t_start)
+
+
+def sheet_retraction(cells_thick: int = 4, res: int = 80, sets: dict | None = None) -> dict:
+    """Taylor–Culick: the free end of a liquid sheet of thickness h retracts at V = √(2σ/(ρh))
+    (SPEC §10; tension and the sheet stages together). A water strip (2D) `cells_thick` cells thick
+    and half the 4 cm box long, no gravity; the end's speed is fitted over 10-20 ms (after the rim
+    has formed: its time scale √(ρh³/σ) is 3.7 ms at 1 mm). The sheet stages run as by default
+    (a resting strip takes no insertions: they need separating pairs)."""
+    from .config import apply_overrides
+    from .materials import WATER
+    from .scene import LiquidBody, Scene
+    from .shapes import Box
+    from .solver import Simulation
+    t_start = time.perf_counter()
+    Lx, Ly = 0.04, 0.02
+    dx = Lx / res
+    h = cells_thick * dx
+    scene = Scene("strip", 2, (Lx, Ly), liquids=[LiquidBody(Box((0.25 * Lx, 0.5 * Ly - h / 2),
+                                                                (0.75 * Lx, 0.5 * Ly + h / 2)))], material=WATER)
+    prm = apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true",
+                                                      "viscosity.enabled": "false", **(sets or {})})
+    sim = Simulation(scene, prm, res=res)
+    V = math.sqrt(2 * WATER.surface_tension / (WATER.density * h))
+    ts, xs, inserted = [], [], 0
+    for _ in range(40):
+        st = sim.step(5e-4)
+        inserted += st["n_inserted"]
+        ts.append(sim.t)
+        xs.append(float(sim.p.numpy()["x"][:, 0].max()) + 0.5 * sim.d0)
+    ts, xs = np.array(ts), np.array(xs)
+    sel = ts >= 0.01
+    v = -np.polyfit(ts[sel], xs[sel], 1)[0]
+    return dict(case="sheet_retraction", cells_thick=cells_thick, h_m=h, v_tc=V, speed=float(v), ratio=float(v / V),
+                retracted_m=float(xs[0] - xs[-1]), n_inserted=inserted, particles=sim.p.n,
+                wall_s=time.perf_counter() - t_start)

@@ -104,3 +104,14 @@ def test_blood_scene_is_a_50_microlitre_drop_with_tension_and_viscosity():
     assert viscosity.needed(SolverParams().viscosity, 3.5e-3 / 1060.0, dx, sc.frames / sc.fps)[0]
     with pytest.raises(Exception, match="height"):
         load_scene("blood", 3, {"height": "10"})
+
+
+def test_a_free_sheet_retracts_at_the_taylor_culick_speed():
+    """Measured: 0.86 of √(2σ/(ρh)) at 4 cells thick, 0.54 at 2, and a sheet one cell thick does not
+    retract at all (its density never reaches ½, so the level set sees no liquid to pull on): the
+    thin sheets the insertion keeps are not yet reached by tension."""
+    from taichi_sheets.validation import sheet_retraction
+    r = sheet_retraction(4)
+    print(r)
+    assert 0.75 <= r["ratio"] <= 1.1, r
+    assert r["retracted_m"] > 3 * 0.001, r       # the end moved back by more than 1.5 cells per 10 ms
