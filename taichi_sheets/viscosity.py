@@ -173,6 +173,29 @@ def _hold(dim: ti.template(), u: ti.types.ndarray(), mask: ti.types.ndarray(), v
 
 
 @ti.func
+def _corner(dim: ti.template(), lo):
+    c = ti.Vector([0] * dim)
+    for a in ti.static(range(dim)):
+        c[a] = lo[a]
+    return c
+
+
+@ti.kernel
+def _box(dim: ti.template(), diag: ti.types.ndarray(), resf: ivec3, box: ti.types.ndarray()):
+    """The unknowns' bounding box in face indices: box[0:3] lowest, box[3:6] highest + 1."""
+    for a in ti.static(range(3)):
+        box[a] = 1 << 30
+        box[3 + a] = 0
+    for f in range(ncells(dim, resf)):
+        I = unlin(dim, f, resf)
+        for a in ti.static(range(dim)):
+            if diag[f * dim + a] > 0.0:
+                for b in ti.static(range(dim)):
+                    ti.atomic_min(box[b], I[b])
+                    ti.atomic_max(box[3 + b], I[b] + 1)
+
+
+@ti.func
 def _tangential(dim: ti.template(), x: ti.template(), w: ti.template(), I, a: ti.template(), b: ti.template(),
                 res, resf, slip):
     """u_a(I) − u_a(I − e_b) across edge (a, b) at I, a missing (wall or collider) face replaced by its
@@ -196,17 +219,20 @@ def _tangential(dim: ti.template(), x: ti.template(), w: ti.template(), I, a: ti
 @ti.kernel
 def _stress(dim: ti.template(), laplacian: ti.template(), x: ti.types.ndarray(), w: ti.types.ndarray(),
             vcm: ti.types.ndarray(), ve: ti.types.ndarray(), res: ivec3, resf: ivec3, slip: ti.f32,
-            tc: ti.types.ndarray(), te: ti.types.ndarray()):
+            tc: ti.types.ndarray(), te: ti.types.ndarray(), lo: ivec3, cs: ivec3, es: ivec3):
     """Weighted stresses of the velocity x (in Δx-free differences): tc = 2μV ∂_a u_a at cells; at
     edges te[2k] (the lower axis's equation) and te[2k+1] (the upper's): μV(∂_b u_a + ∂_a u_b) for
-    both (variational), 2μV ∂_b u_a and 2μV ∂_a u_b (component-wise Laplacian)."""
-    for c in range(ncells(dim, res)):
-        I = unlin(dim, c, res)
+    both (variational), 2μV ∂_b u_a and 2μV ∂_a u_b (component-wise Laplacian). Only the cells
+    (box lo + [0, cs)) and edges (lo + [0, es)) around the unknowns are computed: no other is read."""
+    for k in range(ncells(dim, cs)):
+        I = _corner(dim, lo) + unlin(dim, k, cs)
+        c = lin(dim, I, res)
         for a in ti.static(range(dim)):
             g = x[_fidx(dim, I + unit(dim, a), a, resf)] - x[_fidx(dim, I, a, resf)]
             tc[c][a] = 2.0 * ti.cast(vcm[c], ti.f64) * g
-    for f in range(ncells(dim, resf)):
-        I = unlin(dim, f, resf)
+    for q in range(ncells(dim, es)):
+        I = _corner(dim, lo) + unlin(dim, q, es)
+        f = lin(dim, I, resf)
         for a in ti.static(range(dim)):
             for b in ti.static(range(dim)):
                 if ti.static(a < b):
@@ -230,15 +256,18 @@ def _stress(dim: ti.template(), laplacian: ti.template(), x: ti.types.ndarray(),
 @ti.kernel
 def _apply(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), vf: ti.types.ndarray(), diag: ti.types.ndarray(),
            w: ti.types.ndarray(), tc: ti.types.ndarray(), te: ti.types.ndarray(), res: ivec3, resf: ivec3,
-           slip: ti.f32, coef: ti.f64, out: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
+           slip: ti.f32, coef: ti.f64, out: ti.types.ndarray(), part: ti.types.ndarray(), lo: ivec3,
+           fs: ivec3) -> ti.f64:
     """out ← (V_f + K) x on the unknowns, K x = coef·Σ (∂g/∂u_f)·T (the gradient of the dissipation);
-    with `rhs`, out ← −K x (the right-hand side for x = u*). Returns x·out (blocked sum)."""
-    nf = ncells(dim, resf)
+    with `rhs`, out ← −K x (the right-hand side for x = u*). Only faces in the unknowns' box
+    lo + [0, fs) are visited (out stays 0 elsewhere). Returns x·out (blocked sum)."""
+    nf = ncells(dim, fs)
     nb = (nf + BLOCK - 1) // BLOCK
     for blk in range(nb):
         acc = ti.cast(0.0, ti.f64)
-        for f in range(blk * BLOCK, ti.min(nf, (blk + 1) * BLOCK)):
-            I = unlin(dim, f, resf)
+        for kk in range(blk * BLOCK, ti.min(nf, (blk + 1) * BLOCK)):
+            I = _corner(dim, lo) + unlin(dim, kk, fs)
+            f = lin(dim, I, resf)
             for a in ti.static(range(dim)):
                 fi = f * dim + a
                 y = ti.cast(0.0, ti.f64)
@@ -462,6 +491,8 @@ class ViscositySolver:
         self.hold_mask = ti.ndarray(ti.i32, n)        # 1: face held at hold_val (a nozzle's mouth)
         self.hold_val = ti.ndarray(ti.f32, n)         # the held faces' velocity (m/s)
         self.n_held = 0
+        self._boxbuf = ti.ndarray(ti.i32, 6)
+        self.use_box = True  # visit only the unknowns' bounding box (a pour fills a few % of the grid)
         self.cg = PCG(n, parallel=True)
         # one multigrid hierarchy per component, all in one flat array (kernels compile once)
         self.mg_levels, off = [], 0
@@ -478,6 +509,20 @@ class ViscositySolver:
         self.n = n
         self._res = res
         self.last = dict(iters=0, residual=0.0, converged=True)
+
+    def _unknown_box(self) -> tuple[tuple, tuple]:
+        """Bounding box [lo, hi) of the unknown faces (padded to 3 axes); the whole grid if
+        `use_box` is off (the A/B switch of the benchmark)."""
+        if not self.use_box:
+            return (0, 0, 0), tuple(self.resf)
+        _box(self.dim, self.diag, self.resf, self._boxbuf)
+        b = self._boxbuf.to_numpy()
+        lo, hi = [int(v) for v in b[:3]], [int(v) for v in b[3:]]
+        for a in range(self.dim, 3):
+            lo[a], hi[a] = 0, 1
+        if any(h <= l for l, h in zip(lo, hi)):
+            return (0, 0, 0), (0, 0, 0)
+        return tuple(lo), tuple(hi)
 
     def set_hold(self, idx=None, val=None) -> None:
         """Hold these flat face indices at these velocities in every solve (None: hold nothing)."""
@@ -509,14 +554,22 @@ class ViscositySolver:
             _hold(dim, g.u, self.hold_mask, self.hold_val, self.resf, self.diag)
         umax = float(_gather(dim, g.u, self.diag, self.resf, self.ustar))
         cg = self.cg
-        _stress(dim, lap, self.ustar, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te)
+        flo, fhi = self._unknown_box()
+        fs = tuple(h - l for l, h in zip(flo, fhi))
+        slo = tuple(max(v - 1, 0) for v in flo)  # stresses the unknowns read: the box grown by one
+        res_c, res_f = g.res3, self.resf
+        cs = tuple(max(min(h + 1, res_c[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        es = tuple(max(min(h + 1, res_f[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        cg.b.fill(0.0)
+        cg.As.fill(0.0)  # never written outside the box: CG's updates there must see zeros
+        _stress(dim, lap, self.ustar, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te, slo, cs, es)
         _apply(dim, True, self.ustar, self.vf, self.diag, g.w, self.tc, self.te, g.res3, self.resf, slip, coef, cg.b,
-               cg.part)
+               cg.part, flo, fs)
 
         def apply(s, As):
-            _stress(dim, lap, s, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te)
+            _stress(dim, lap, s, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te, slo, cs, es)
             return float(_apply(dim, False, s, self.vf, self.diag, g.w, self.tc, self.te, g.res3, self.resf, slip, coef,
-                                As, cg.part))
+                                As, cg.part, flo, fs))
 
         if prm.preconditioner == "multigrid":
             _mg_fine(dim, lap, self.mg_offs, g.res3, self.resf, self.vcm, self.ve, self.vf, self.diag, coef,
