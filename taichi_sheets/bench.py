@@ -303,6 +303,8 @@ def main(args) -> None:
         render(out, arch, (24, 32) if args.quick else (24, 32, 48))
     elif args.what == "sheets":
         sheets(out, args.res, args.frames, arch, scene_name=args.scene or "sheet")
+    elif args.what == "tension":
+        tension(out, args.quick, arch)
     elif args.what == "viscosity":
         viscosity(out, args.res, args.quick, arch)
     elif args.what == "compare":
@@ -382,4 +384,36 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
     name = f"viscosity_{res_cells}_{arch}.json"
     (out / name).write_text(json.dumps(res, indent=2) + "\n")
     print(f"results: {out / name}")
+    return res
+
+
+def tension(out: Path, quick: bool, arch: str) -> dict:
+    """Speed against error of the surface-tension cases (2D static drop: Laplace pressure and
+    spurious currents; mode-2 oscillation: period; Taylor–Culick retraction of a free sheet) at three
+    resolutions, in the validation report's row format (`tension_<arch>.json`)."""
+    from .validation import oscillating_drop, sheet_retraction, static_drop
+    levels = (8, 16) if quick else (8, 16, 32)
+    static = [static_drop(2, n) for n in levels]
+    osc = [oscillating_drop(2, n) for n in levels]
+    tc = [sheet_retraction(c, res=r) for c, r in ((2, 40), (4, 80), (8, 160))[: len(levels)]]
+    cases = [
+        {"case": "static_drop_2d", "reference": "Laplace: Δp = σ/R; spurious currents relative to √(σ/(ρR))",
+         "rows": [{"res": r["cells_per_diameter"], "error": abs(r["dp_error_max"]),
+                   "spurious": r["spurious_particles"], "wall_s": r["wall_s"]} for r in static]},
+        {"case": "oscillating_drop_2d", "reference": "Rayleigh: ω² = 6σ/(ρR³) (mode 2, inviscid)",
+         "rows": [{"res": r["cells_per_diameter"], "error": abs(r["period_error"]),
+                   "damping_per_s": r["damping_per_s"], "wall_s": r["wall_s"]} for r in osc]},
+        {"case": "sheet_retraction_2d", "reference": "Taylor–Culick: V = √(2σ/(ρh)), a 2 mm sheet 2, 4, 8 cells thick",
+         "rows": [{"res": r["cells_thick"], "error": abs(1.0 - r["ratio"]), "ratio": r["ratio"],
+                   "wall_s": r["wall_s"]} for r in tc]},
+    ]
+    res = {"benchmark": "tension", "machine": _machine(arch), "cases": cases}
+    for case in cases:
+        print(f"\n{case['case']} ({case['reference']})")
+        for r in case["rows"]:
+            extra = ", ".join(f"{k} {v:.3g}" for k, v in r.items() if k not in ("res", "error", "wall_s"))
+            print(f"  res {r['res']:>4}  error {r['error']:.3e}  wall {r['wall_s']:.2f} s  ({extra})")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"tension_{arch}.json").write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {out / f'tension_{arch}.json'}")
     return res

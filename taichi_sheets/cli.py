@@ -53,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--force", action="store_true", help="re-render images that exist")
     rd.add_argument("--arch", default="cpu")
     b = sub.add_parser("bench", help="benchmarks (JSON under benchmarks/results/ plus a table)")
-    b.add_argument("what", choices=("dam-break", "breakdown", "sheets", "render", "compare", "viscosity"))
+    b.add_argument("what", choices=("dam-break", "breakdown", "sheets", "render", "compare", "viscosity", "tension"))
     b.add_argument("--quick", action="store_true", help="fewer, coarser resolutions")
     b.add_argument("--res", type=int, default=64, help="breakdown, sheets, viscosity: cells across the longest side")
     b.add_argument("--scene", default=None, help="breakdown: drop (default) or crown; sheets: sheet (default) "
