@@ -18,11 +18,19 @@ from .funcs import depth, ivec3, lin, ncells, unit, unlin
 
 
 @ti.kernel
-def _normals(dim: ti.template(), rho: ti.types.ndarray(), res: ivec3, dx: ti.f32, nrm: ti.types.ndarray()):
+def _depths(dim: ti.template(), rho: ti.types.ndarray(), res: ivec3, dep: ti.types.ndarray()):
+    """The depth below the surface (cells) that each cell's ρ reads, once (funcs.depth)."""
+    for c in range(ncells(dim, res)):
+        dep[c] = depth(rho[c])
+
+
+@ti.kernel
+def _normals(dim: ti.template(), dep: ti.types.ndarray(), res: ivec3, dx: ti.f32, nrm: ti.types.ndarray()):
     """Outward unit normal at cell centres from the depth below the surface that ρ reads (funcs.depth,
     a distance in cells near the surface, where ρ's own profile is curved and would bend the
     differenced normal): n = −∇d/|∇d| by central differences (one-sided at the walls); 0 where ρ is flat."""
     for c in range(ncells(dim, res)):
+        n = ti.Vector([0.0] * dim)
         I = unlin(dim, c, res)
         gv = ti.Vector([0.0] * dim)
         for a in ti.static(range(dim)):
@@ -37,39 +45,39 @@ def _normals(dim: ti.template(), rho: ti.types.ndarray(), res: ivec3, dx: ti.f32
                 hi = I
                 h -= 1.0
             if h > 0.0:
-                gv[a] = (depth(rho[lin(dim, hi, res)]) - depth(rho[lin(dim, lo, res)])) / h
+                gv[a] = (dep[lin(dim, hi, res)] - dep[lin(dim, lo, res)]) / h
         mag = gv.norm()
-        n = ti.Vector([0.0] * dim)
         if mag > 1e-3:
             n = -gv / mag
         nrm[c] = n
 
 
 @ti.kernel
-def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), rho: ti.types.ndarray(), res: ivec3, dx: ti.f32,
+def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), dep: ti.types.ndarray(), res: ivec3, dx: ti.f32,
                kmax: ti.f32, kappa: ti.types.ndarray()) -> ti.f32:
     """κ = ∇·n at cell centres, clamped to ±kmax; returns max |κ|."""
     out = 0.0
     for c in range(ncells(dim, res)):
-        I = unlin(dim, c, res)
         k = 0.0
-        for a in ti.static(range(dim)):
-            e = unit(dim, a)
-            lo = I - e
-            hi = I + e
-            h = 2.0
-            if lo[a] < 0:
-                lo = I
-                h = 1.0
-            if hi[a] >= res[a]:
-                hi = I
-                h -= 1.0
-            if h > 0.0:
-                k += (nrm[lin(dim, hi, res)][a] - nrm[lin(dim, lo, res)][a]) / (h * dx)
+        if ti.abs(dep[c]) < 1.5:
+            I = unlin(dim, c, res)
+            for a in ti.static(range(dim)):
+                e = unit(dim, a)
+                lo = I - e
+                hi = I + e
+                h = 2.0
+                if lo[a] < 0:
+                    lo = I
+                    h = 1.0
+                if hi[a] >= res[a]:
+                    hi = I
+                    h -= 1.0
+                if h > 0.0:
+                    k += (nrm[lin(dim, hi, res)][a] - nrm[lin(dim, lo, res)][a]) / (h * dx)
         # the level set through this cell lies d cells inside the surface: carry its curvature out to
         # the surface (a sphere's level sets: κ_Γ = κ/(1 + κ·d·Δx/(d_dim − 1))), so that a cell half a
         # cell inside does not read 1/(R − Δx/2) (first order) and every cell estimates the same κ_Γ
-        den = 1.0 + k * depth(rho[c]) * dx / (dim - 1)
+        den = 1.0 + k * dep[c] * dx / (dim - 1)
         if den > 0.25:
             k /= den
         k = ti.min(ti.max(k, -kmax), kmax)
@@ -79,30 +87,32 @@ def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), rho: ti.types.ndarra
 
 
 @ti.kernel
-def _smooth(dim: ti.template(), raw: ti.types.ndarray(), rho: ti.types.ndarray(), res: ivec3,
+def _smooth(dim: ti.template(), raw: ti.types.ndarray(), dep: ti.types.ndarray(), res: ivec3,
             kappa: ti.types.ndarray()) -> ti.f32:
     """κ averaged over the 3^d block around each cell, each cell weighted by how near the surface it
     lies (1 − |depth|, 0 beyond a cell): the particles' noise in ρ bends single cells' normals, and
     the jump must not follow it (it drives spurious currents). Returns max |κ|."""
     out = 0.0
     for c in range(ncells(dim, res)):
-        I = unlin(dim, c, res)
-        sw = 0.0
-        sk = 0.0
-        for o in ti.static(ti.grouped(ti.ndrange(*([3] * dim)))):
-            J = I + o - 1
-            ok = True
-            for a in ti.static(range(dim)):
-                if J[a] < 0 or J[a] >= res[a]:
-                    ok = False
-            if ok:
-                j = lin(dim, J, res)
-                wgt = ti.max(0.0, 1.0 - ti.abs(depth(rho[j])))
-                sw += wgt
-                sk += wgt * raw[j]
-        k = raw[c]
-        if sw > 0.0:
-            k = sk / sw
+        k = 0.0
+        if ti.abs(dep[c]) < 1.5:  # the pressure solve reads κ within a cell of the surface only
+            I = unlin(dim, c, res)
+            sw = 0.0
+            sk = 0.0
+            for o in ti.static(ti.grouped(ti.ndrange(*([3] * dim)))):
+                J = I + o - 1
+                ok = True
+                for a in ti.static(range(dim)):
+                    if J[a] < 0 or J[a] >= res[a]:
+                        ok = False
+                if ok:
+                    j = lin(dim, J, res)
+                    wgt = ti.max(0.0, 1.0 - ti.abs(dep[j]))
+                    sw += wgt
+                    sk += wgt * raw[j]
+            k = raw[c]
+            if sw > 0.0:
+                k = sk / sw
         kappa[c] = k
         ti.atomic_max(out, ti.abs(k))
     return out
@@ -142,6 +152,7 @@ class SurfaceTension:
         self.density, self.sigma = float(density), float(sigma)
         self.nrm = ti.Vector.ndarray(grid.dim, ti.f32, grid.nc)  # outward normal at cell centres
         self.raw = ti.ndarray(ti.f32, grid.nc)                    # ∇·n before smoothing (1/m)
+        self.dep = ti.ndarray(ti.f32, grid.nc)                    # depth below the surface ρ reads (cells)
         self.kmax = (grid.dim - 1) / grid.dx * params.max_curvature  # clamp of |κ| (1/m)
         self.last = dict(max_curvature=0.0)
 
@@ -151,12 +162,13 @@ class SurfaceTension:
     def apply(self, pressure, dt: float) -> None:
         """Fill the pressure solver's κ and jump for this substep (after P2G has made ρ)."""
         g = self.grid
-        _normals(g.dim, g.rho, g.res3, g.dx, self.nrm)
-        _curvature(g.dim, self.nrm, g.rho, g.res3, g.dx, self.kmax, self.raw)
-        kabs = float(_smooth(g.dim, self.raw, g.rho, g.res3, pressure.kappa))
+        _depths(g.dim, g.rho, g.res3, self.dep)
+        _normals(g.dim, self.dep, g.res3, g.dx, self.nrm)
+        _curvature(g.dim, self.nrm, self.dep, g.res3, g.dx, self.kmax, self.raw)
+        kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
         for _ in range(self.params.smoothing - 1):
             self.raw.copy_from(pressure.kappa)
-            kabs = float(_smooth(g.dim, self.raw, g.rho, g.res3, pressure.kappa))
+            kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
         pressure.jump = self.sigma * dt / (self.density * g.dx)
         pressure.jump_scale = pressure.jump * kabs
         self.last = dict(max_curvature=kabs)
