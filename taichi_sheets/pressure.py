@@ -322,9 +322,11 @@ class PressureSolver:
                   self.kappa, self.jump, self.mtype, self.diag, self.wlo, self.b, self._umax)
         return float(self._umax.to_numpy()[0])
 
-    def project(self, dt: float) -> dict:
+    def project(self, dt: float, control: bool = True) -> dict:
+        """Make u divergence-free in the liquid; `control=False`: without the volume controller's
+        target (a projection before the viscous step: the controller acts once per substep)."""
         g = self.grid
-        c = self._volume_target(dt)
+        c = self._volume_target(dt) if control else 0.0
         umax = self.assemble(dt, c)
         tol = self.params.tol * max(umax, self.jump_scale, 1e-6)
         iters, res = self.solve(tol)

@@ -11,6 +11,7 @@ import numpy as np
 from . import __version__, backend, surface_tension, viscosity
 from . import io as cache
 from .config import SolverParams, apply_overrides, check_value, parse_value, to_dict
+from .bubbles import BUBBLE
 from .errors import ConfigError
 from .scenes import load_scene
 
@@ -151,10 +152,12 @@ def run(s: RunSettings) -> Path:
             d = sim.particles_numpy()
             x, v = d["x"], d["v"]
             rad = radius * d["level"].astype(np.float32) ** (1.0 / scene.dim)
+            bub = (d["flags"] & BUBBLE) != 0
+            rad[bub] = sim.bubbles.radius
             cache.write_ply(out / "particles" / cache.frame_name(sim.frame, "ply"), x, v, rad,
                             d["m"] * np.float32(sim.particle_mass_kg), d["flags"])
             if s.render or (s.mesh and scene.dim == 3):
-                pics.frame(x, out, sim.frame, render=s.render, mesh=s.mesh)
+                pics.frame(x[~bub], out, sim.frame, render=s.render, mesh=s.mesh)  # the liquid's surface
             rows.append(st)
             cache.write_stats(out / "stats.jsonl", rows)
             cache.save_checkpoint(out / CHECKPOINT, sim.state())

@@ -39,6 +39,15 @@ class Nozzle:
 
 
 @dataclass
+class Bubbles:
+    """`count` small air bubbles of `radius` (m, well below a cell) seeded at random inside `region`
+    where it holds liquid (SPEC §12)."""
+    region: Shape
+    count: int
+    radius: float
+
+
+@dataclass
 class Scene:
     name: str
     dim: int
@@ -46,6 +55,7 @@ class Scene:
     liquids: list = field(default_factory=list)
     solids: list = field(default_factory=list)
     emitters: list = field(default_factory=list)
+    bubbles: list = field(default_factory=list)
     material: Liquid = WATER
     res: int = 64                    # default cells across the longest side
     frames: int = 48
@@ -89,6 +99,16 @@ class Scene:
                 raise ConfigError(f"emitter {i}: speed must be in (0, 1000] m/s and radius > 0 m")
             if not (e.end > e.start >= 0):
                 raise ConfigError(f"emitter {i}: window [{e.start}, {e.end}] s must have 0 <= start < end")
+        self._validate_bubbles()
+
+    def _validate_bubbles(self) -> None:
+        for i, b in enumerate(self.bubbles):
+            if not (isinstance(b.count, (int, np.integer)) and 0 <= b.count <= 1_000_000):
+                raise ConfigError(f"bubbles {i}: count = {b.count!r} is out of range: valid range [0, 1000000]")
+            if not (0 < b.radius <= 0.01):
+                raise ConfigError(f"bubbles {i}: radius = {b.radius!r} m is out of range: valid range (0, 0.01] m")
+        if len({b.radius for b in self.bubbles}) > 1:
+            raise ConfigError("bubbles: one radius per scene (give every Bubbles the same radius)")
 
     def describe(self) -> dict:
         return {
@@ -99,6 +119,7 @@ class Scene:
             "liquids": [{"shape": l.shape.describe(), "velocity_m_s": list(l.velocity)} for l in self.liquids],
             "solids": [{"shape": s.shape.describe()} for s in self.solids],
             "emitters": [vars(e) | {"center": list(e.center), "velocity": list(e.velocity)} for e in self.emitters],
+            "bubbles": [{"region": b.region.describe(), "count": b.count, "radius_m": b.radius} for b in self.bubbles],
             "params": self.params,
             "camera": {k: (list(v) if isinstance(v, (tuple, list)) else v) for k, v in self.camera.items()},
         }

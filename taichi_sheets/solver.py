@@ -9,14 +9,14 @@ import numpy as np
 import taichi as ti
 
 from . import advect as advection
-from . import backend, extrapolate, forces, surface_tension, transfer, viscosity
+from . import backend, bubbles, extrapolate, forces, surface_tension, transfer, viscosity
 from .config import SolverParams
 from .correction import Correction
 from .emitters import NozzleSource
 from .errors import ConfigError, SimulationError
 from .grid import Grid, classify
 from .neighbors import CellSort
-from .particles import EMITTED, Particles
+from .particles import DEAD, EMITTED, Particles
 from .pressure import PressureSolver
 from .scene import Scene
 from .sheets import Sheets
@@ -82,6 +82,9 @@ class Simulation:
         self.p = Particles(self.dim, capacity=max(1024, int(1.25 * len(x))))
         self.p.add(x, v)
         self._initial_mass = float(len(x))  # full-particle units; emission adds to it
+        self.bubbles = bubbles.BubbleSet(scene, params.gravity)      # SPEC §12: massless, carried
+        for xb, _ in self.bubbles.positions(scene, self.rng):
+            self.p.add(xb, np.zeros_like(xb), m=0.0, flags=bubbles.BUBBLE)
         self.cells_sort = CellSort(self.dim, self.cells, self.dx)
         self.atomic = backend.uses_atomics()
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
@@ -107,7 +110,7 @@ class Simulation:
         self.frame = 0
         self.profile = False
         self.timers = {s: 0.0 for s in STAGES}
-        self.counters = dict(substeps=0, emitted=0)
+        self.counters = dict(substeps=0, emitted=0, bubbles_left=0)
         self._frame_counts = dict(n_inserted=0, n_removed=0)
         self._dead = 0  # particles flagged DEAD since the last sort (still in the arrays, no mass)
         self._frame_cfl = 0.0
@@ -205,15 +208,16 @@ class Simulation:
             g.u_old.copy_from(g.u)
         with self._stage("forces"):
             forces.apply(g, prm.gravity, dt)                           # gravity
-        if self.viscosity is not None:
-            with self._stage("viscosity"):                             # implicit 2μD(u), Batty & Bridson
-                self.viscosity.solve(dt, self.scene.material.density)
         if self.tension is not None:
             with self._stage("tension"):                               # §10: p_liquid = σκ at the surface
                 self.tension.apply(self.pressure, dt)
-        with self._stage("pressure"):
-            if self.pressure.V0 is None:
-                self.pressure.V0 = self.pressure.volume()
+        if self.pressure.V0 is None:
+            self.pressure.V0 = self.pressure.volume()
+        if self.viscosity is not None and self.viscosity.active:
+            with self._stage("viscosity"):                             # implicit 2μD(u), Batty & Bridson,
+                self.pressure.project(dt, control=False)               # on a projected u: the viscous step
+                self.viscosity.solve(dt, self.scene.material.density)  # then cannot shear the hydrostatic
+        with self._stage("pressure"):                                  # part of u* (a tank at rest stays so)
             self.pressure.project(dt)                                  # ghost fluid, solids, PI volume
         with self._stage("extrapolate"):
             extrapolate.extrapolate(g, prm.extrapolation_layers)       # §1.10
@@ -222,6 +226,9 @@ class Simulation:
                          prm.surface_tension.flip_alpha_surface if self.tension is not None else None)
         with self._stage("advect"):
             advection.advect(p, g, dt)                                 # RK2, push out of solids
+            left = self.bubbles.rise(p, g, dt)                         # §12: slip up, leave at the surface
+            self._dead += left
+            self.counters["bubbles_left"] += left
         s0 = self._speed
         self._speed, bad = p.speed_stats()
         self.t += dt
@@ -311,11 +318,17 @@ class Simulation:
             "n_thin": self.sheets.n_thin() if self.p.n and (self.params.sheets.enabled or
                                                            self.params.correction.enabled) else 0,
             **self._take_frame_counts(),
+            **({"n_bubbles": self.n_bubbles(), "n_bubbles_left": self.counters["bubbles_left"]}
+               if self.bubbles.specs else {}),
             "dt_limit": max(getattr(self, "_frame_dt_by", {}) or {"cfl": 0}, key=lambda k: self._frame_dt_by.get(k, 0)),
             "dt_limits": dict(getattr(self, "_frame_dt_by", {})),
             **(getattr(self, "_frame_visc", dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0))
                if self.viscous else {}),
         }
+
+    def n_bubbles(self) -> int:
+        fl = self.p.flags.to_numpy()[: self.p.n]
+        return int(np.count_nonzero(((fl & bubbles.BUBBLE) != 0) & ((fl & DEAD) == 0)))
 
     def _take_frame_counts(self) -> dict:
         out = dict(self._frame_counts)

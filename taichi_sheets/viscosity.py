@@ -492,6 +492,7 @@ class ViscositySolver:
         self.hold_val = ti.ndarray(ti.f32, n)         # the held faces' velocity (m/s)
         self.n_held = 0
         self._boxbuf = ti.ndarray(ti.i32, 6)
+        self.active = True
         self.use_box = True  # visit only the unknowns' bounding box (a pour fills a few % of the grid)
         self.cg = PCG(n, parallel=True)
         # one multigrid hierarchy per component, all in one flat array (kernels compile once)
@@ -537,6 +538,7 @@ class ViscositySolver:
 
     def set_viscosity(self, mu: float) -> None:
         self.mu.fill(float(mu))
+        self.active = float(mu) > 0.0  # μ = 0: nothing to solve (and no projection before it)
 
     def _slip(self) -> float:
         return 1.0 if self.params.wall_slip else -1.0

@@ -117,3 +117,17 @@ def test_a_viscous_stream_hangs_from_its_nozzle():
     assert st["n_particles"] > 80                 # 8 layers of 12 released in 1/6 s
     assert st["max_speed"] < 2 * U0, st            # hanging: near the nozzle's speed, not g·t = 1.6 m/s
     assert st["visc_unconverged"] == 0
+
+
+@pytest.mark.parametrize("tension,bound", [("false", 2e-8), ("true", 1e-4)])
+def test_a_viscous_tank_at_rest_stays_at_rest(tension, bound):
+    """Viscosity acts on the velocity after a first projection: on u* (gravity added) its no-slip
+    walls sheared the column and set a resting honey tank circulating at 16-26 mm/s. Measured now:
+    1.7e-9 m/s (6.6e-6 with tension: its spurious currents at the corners)."""
+    scene = Scene("tank", 2, (0.02, 0.02), liquids=[LiquidBody(Box((0.0, 0.0), (0.02, 0.015)))],
+                  material=Liquid("honey", 1420.0, 2.0, 0.055), frames=10, fps=10)
+    sim = Simulation(scene, apply_overrides(SolverParams(), {"surface_tension.enabled": tension}), res=32)
+    assert sim.viscous
+    for _ in range(3):
+        st = sim.step(0.1)
+    assert st["max_speed"] <= bound, st
