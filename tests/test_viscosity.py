@@ -131,3 +131,18 @@ def test_a_viscous_tank_at_rest_stays_at_rest(tension, bound):
     for _ in range(3):
         st = sim.step(0.1)
     assert st["max_speed"] <= bound, st
+
+
+def test_honey_scene_pours_a_hanging_viscous_rope():
+    sc = load_scene("honey", 3)
+    dx = sc.size[1] / sc.res
+    assert sc.params["nozzle"] / dx >= 4                 # the rope is ≥ 4 cells across at the default res
+    nu = sc.material.viscosity / sc.material.density
+    assert needed(SolverParams().viscosity, nu, dx, sc.frames / sc.fps)[0]
+    sim = Simulation(sc, res=24)
+    m = 0.0
+    for _ in range(3):
+        st = sim.step(1 / 24)
+        assert st["mass"] > m                             # the nozzle pours
+        m = st["mass"]
+    assert st["max_speed"] < 2 * sc.params["nozzle_speed"]  # it hangs from the nozzle, not free-falling

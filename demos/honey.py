@@ -1,0 +1,44 @@
+"""Thick honey poured from a nozzle onto a plate (the domain's floor): a viscous rope falls a few
+centimetres, piles up, buckles and folds over (SPEC §11).
+
+Defaults: 50 Pa·s (honey at ~14 °C), a 4 mm nozzle, 0.63 mL/s (5 cm/s at the nozzle), a 4 cm fall onto
+the floor of a 2 cm wide domain. ν = μ/ρ ≈ 0.035 m²/s, so the rope's length scale (ν²/g)^(1/3) ≈ 5 cm is
+about the fall height: viscous forces carry the rope most of the way (the viscous-to-gravitational
+range of Ribe 2004, where ropes coil at a few Hz, SPEC §11). Steady coiling lays the rope down at
+its own speed, Ω·R = U₁. The nozzle holds the liquid in its mouth (the rope hangs from it), the floor is
+no-slip; surface tension is on too (grid Bond number ≈ 0.2) and its capillary limit sets the substep.
+At the default 48 cells across the 4.6 cm height the nozzle is 4.2 cells across.
+
+Draft: at these defaults the rope buckles into an S by ~1 s and then folds back and forth on the pile
+(its laying point swings across, seen at 48 and 64 cells); a steady circular coil and its rate have
+not been reached or measured yet (the open viscosity issue). `run honey` takes 8.5 min here. A thicker
+1 cm rope of 150 Pa·s falling 4.5 cm stays a column and only piles up.
+"""
+import math
+
+from taichi_sheets.materials import HONEY, Liquid
+from taichi_sheets.scene import Nozzle, Scene
+
+SUMMARY = "honey (50 Pa·s) poured from a 4 mm nozzle falls 4 cm onto a plate, buckles and folds (draft)"
+
+
+def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: float = 6.3e-7, fall: float = 0.04,
+          width: float = 0.02, pour_time: float = 10.0) -> Scene:
+    """Honey `viscosity` (Pa·s), `nozzle` diameter (m), `flow` rate (m³/s), the `fall` from nozzle to
+    plate (m), the domain `width` (m), pouring for `pour_time` s."""
+    if not 0 < nozzle < width:
+        raise ValueError(f"nozzle = {nozzle} m is out of range: valid range (0, width = {width}) m")
+    if not flow > 0:
+        raise ValueError(f"flow = {flow} m³/s is out of range: valid range (0, inf) m³/s")
+    speed = flow / (math.pi * (0.5 * nozzle) ** 2)
+    H = fall + 1.5 * nozzle
+    mat = Liquid("honey", HONEY.density, viscosity, HONEY.surface_tension, HONEY.color)
+    if dim == 2:
+        size, c, v = (width, H), (0.5 * width, fall + 0.25 * nozzle), (0.0, -speed)
+    else:
+        size, c, v = (width, H, width), (0.5 * width, fall + 0.25 * nozzle, 0.5 * width), (0.0, -speed, 0.0)
+    return Scene("honey", dim, size, emitters=[Nozzle(c, v, 0.5 * nozzle, 0.0, pour_time)], material=mat,
+                 res=48, frames=48, fps=24.0, description=SUMMARY,
+                 params=dict(viscosity=viscosity, nozzle=nozzle, flow=flow, fall=fall, width=width,
+                             pour_time=pour_time, nozzle_speed=speed),
+                 camera=dict(target=(0.5 * width, 0.3 * fall, 0.5 * width)[:dim]))
