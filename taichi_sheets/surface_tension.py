@@ -24,6 +24,23 @@ def _depths(dim: ti.template(), rho: ti.types.ndarray(), res: ivec3, dep: ti.typ
         dep[c] = depth(rho[c])
 
 
+@ti.func
+def _stencil(dim: ti.template(), I, a: ti.template(), res):
+    """The two cells of a central difference along a at I (one-sided at the walls: the cell itself)
+    and their distance in cells (0 on a grid one cell wide)."""
+    e = unit(dim, a)
+    lo = I - e
+    hi = I + e
+    h = 2.0
+    if lo[a] < 0:
+        lo = I
+        h = 1.0
+    if hi[a] >= res[a]:
+        hi = I
+        h -= 1.0
+    return lin(dim, lo, res), lin(dim, hi, res), h
+
+
 @ti.kernel
 def _normals(dim: ti.template(), dep: ti.types.ndarray(), res: ivec3, dx: ti.f32, nrm: ti.types.ndarray()):
     """Outward unit normal at cell centres from the depth below the surface that ρ reads (funcs.depth,
@@ -34,18 +51,9 @@ def _normals(dim: ti.template(), dep: ti.types.ndarray(), res: ivec3, dx: ti.f32
         I = unlin(dim, c, res)
         gv = ti.Vector([0.0] * dim)
         for a in ti.static(range(dim)):
-            e = unit(dim, a)
-            lo = I - e
-            hi = I + e
-            h = 2.0
-            if lo[a] < 0:
-                lo = I
-                h = 1.0
-            if hi[a] >= res[a]:
-                hi = I
-                h -= 1.0
+            lo, hi, h = _stencil(dim, I, a, res)
             if h > 0.0:
-                gv[a] = (dep[lin(dim, hi, res)] - dep[lin(dim, lo, res)]) / h
+                gv[a] = (dep[hi] - dep[lo]) / h
         mag = gv.norm()
         if mag > 1e-3:
             n = -gv / mag
@@ -62,18 +70,9 @@ def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), dep: ti.types.ndarra
         if ti.abs(dep[c]) < 1.5:
             I = unlin(dim, c, res)
             for a in ti.static(range(dim)):
-                e = unit(dim, a)
-                lo = I - e
-                hi = I + e
-                h = 2.0
-                if lo[a] < 0:
-                    lo = I
-                    h = 1.0
-                if hi[a] >= res[a]:
-                    hi = I
-                    h -= 1.0
+                lo, hi, h = _stencil(dim, I, a, res)
                 if h > 0.0:
-                    k += (nrm[lin(dim, hi, res)][a] - nrm[lin(dim, lo, res)][a]) / (h * dx)
+                    k += (nrm[hi][a] - nrm[lo][a]) / (h * dx)
         # the level set through this cell lies d cells inside the surface: carry its curvature out to
         # the surface (a sphere's level sets: κ_Γ = κ/(1 + κ·d·Δx/(d_dim − 1))), so that a cell half a
         # cell inside does not read 1/(R − Δx/2) (first order) and every cell estimates the same κ_Γ
