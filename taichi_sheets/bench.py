@@ -20,6 +20,22 @@ def _machine(arch: str) -> dict:
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 
 
+def _profiled_substeps(sim, dt: float, n: int) -> tuple[list, list]:
+    """Run n substeps of dt with stage timers on; each substep's wall time and its stage times."""
+    import taichi as ti
+    sim.profile = True
+    totals, rows = [], []
+    for _ in range(n):
+        before = dict(sim.timers)
+        ti.sync()
+        t0 = time.perf_counter()
+        sim.substep(dt)
+        ti.sync()
+        totals.append(time.perf_counter() - t0)
+        rows.append({k: sim.timers[k] - before[k] for k in sim.timers})
+    return totals, rows
+
+
 def dam_break(out: Path, quick: bool, arch: str) -> dict:
     from .validation import dam_break_front, front_errors
     levels = (8, 16) if quick else (8, 16, 24, 32)
@@ -81,17 +97,7 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
     scene = load_scene(scene_name, 3)
     sim = Simulation(scene, res=res_cells)
     sim.step(0.01 if scene_name == "drop" else 4.0 / scene.fps)  # compile and settle
-    sim.profile = True
-    dt = 0.5 * sim.dt_limit()
-    rows, totals = [], []
-    for _ in range(substeps):
-        before = dict(sim.timers)
-        ti.sync()
-        t0 = time.perf_counter()
-        sim.substep(dt)
-        ti.sync()
-        totals.append(time.perf_counter() - t0)
-        rows.append({k: sim.timers[k] - before[k] for k in sim.timers})
+    totals, rows = _profiled_substeps(sim, 0.5 * sim.dt_limit(), substeps)
     totals = np.array(totals)
     per = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     stages = {k: float(v.mean()) for k, v in per.items()}
@@ -318,7 +324,6 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
     """The viscous solve's cost against the pressure solve's on the same grid (a honey blob landed on
     the floor, 3D, `res` cells across; multigrid and Jacobi preconditioners), and speed against error of the viscosity cases (Nusselt film,
     rotating blob) at three resolutions, in the validation report's format (`validation.json` rows)."""
-    import taichi as ti
 
     from .config import SolverParams, ViscosityParams
     from .materials import HONEY, Liquid
@@ -336,20 +341,17 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
         sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="true", preconditioner=pc)),
                          res=res_cells)
         sim.step(0.05)  # compile, fall and land
-        sim.profile = True
         dt = sim.dt_limit()
-        vis, prs, vit, pit, tot = [], [], [], [], []
-        for _ in range(substeps):
-            before = dict(sim.timers)
-            ti.sync()
-            t0 = time.perf_counter()
-            sim.substep(dt)
-            ti.sync()
-            tot.append(time.perf_counter() - t0)
-            vis.append(sim.timers["viscosity"] - before["viscosity"])
-            prs.append(sim.timers["pressure"] - before["pressure"])
+        vit, pit = [], []
+        tot, rows = [], []
+        for _ in range(substeps):  # one at a time: the solvers' iteration counts are read after each
+            t1, r1 = _profiled_substeps(sim, dt, 1)
+            tot += t1
+            rows += r1
             vit.append(sim.viscosity.last["iters"])
             pit.append(sim.pressure.last["iters"])
+        vis = [r["viscosity"] for r in rows]
+        prs = [r["pressure"] for r in rows]
         cost.append(dict(mu_pa_s=mu, preconditioner=pc, cells=list(sim.cells), particles=sim.p.n, dt_s=dt,
                          dt_over_viscous_limit=dt / (mat.density * sim.dx ** 2 / mu),
                          substep_s=float(np.median(tot)), viscosity_s=float(np.median(vis)),

@@ -272,3 +272,14 @@ def depth(rho):
         for _ in ti.static(range(3)):
             d -= (0.5 + 0.75 * d - d * d * d / 3.0 - r) / (0.75 - d * d)
     return d
+
+
+@ti.func
+def block_total(part: ti.template(), nb):
+    """The sum of `nb` block sums in one serial pass, in block order: a blocked reduction that is
+    reproducible bit for bit (float atomics would sum in thread order)."""
+    tot = ti.cast(0.0, ti.f64)
+    ti.loop_config(serialize=True)
+    for blk in range(nb):
+        tot += part[blk]
+    return tot

@@ -8,6 +8,8 @@ kernel per field, SPEC §9), and the sort can swap its two buffers without copyi
 import numpy as np
 import taichi as ti
 
+from .funcs import block_total
+
 # flags bits
 EMITTED = 1       # came from a nozzle
 INSERTED = 2      # inserted by sheet preservation (Ando Alg. 1); only these may be removed (Eq. 24)
@@ -56,11 +58,7 @@ def _mass_sum(m: ti.types.ndarray(), n: ti.i32, part: ti.types.ndarray()) -> ti.
         for i in range(b * 1024, ti.min(n, b * 1024 + 1024)):
             s += ti.cast(m[i], ti.f64)
         part[b] = s
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for b in range(nb):
-        tot += part[b]
-    return tot
+    return block_total(part, nb)
 
 
 class Particles:

@@ -16,7 +16,7 @@ All levels live in one flat array (per-level offsets), so kernels compile once, 
 import numpy as np
 import taichi as ti
 
-from .funcs import inside, ivec3, lin, ncells, unit, unlin
+from .funcs import block_total, inside, ivec3, lin, ncells, unit, unlin
 from .grid import AIR, LIQUID, SOLID
 from .linsolve import PCG
 from .linsolve.multigrid import vcycle
@@ -164,11 +164,7 @@ def _volume(dim: ti.template(), rho: ti.types.ndarray(), solid: ti.types.ndarray
             if solid[c] == 0:
                 s += ti.cast(ti.min(rho[c], 1.0), ti.f64)
         part[blk] = s
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for blk in range(nb):
-        tot += part[blk]
-    return tot
+    return block_total(part, nb)
 
 
 @ti.kernel
@@ -220,11 +216,7 @@ def _precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndarray
             z[c] = ti.cast(mx[c], ti.f64)
             s += r[c] * z[c]
         part[blk] = s
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for blk in range(nb):
-        tot += part[blk]
-    return tot
+    return block_total(part, nb)
 
 
 @ti.kernel
@@ -251,11 +243,7 @@ def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.typ
             As[c] = y
             acc += s[c] * y
         part[blk] = acc
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for blk in range(nb):
-        tot += part[blk]
-    return tot
+    return block_total(part, nb)
 
 
 class PressureSolver:

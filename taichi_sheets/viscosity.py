@@ -24,7 +24,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .funcs import depth, inside, ivec3, lin, ncells, unit, unlin
+from .funcs import block_total, depth, inside, ivec3, lin, ncells, unit, unlin
 from .linsolve import PCG, jacobi
 from .linsolve.cg import BLOCK
 from .linsolve.multigrid import hierarchy, vcycle
@@ -289,15 +289,11 @@ def _apply(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), vf: ti
                 out[fi] = y
                 acc += x[fi] * y
         part[blk] = acc
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for blk in range(nb):
-        tot += part[blk]
-    return tot
+    return block_total(part, nb)
 
 
 @ti.kernel
-def _gather(dim: ti.template(), u: ti.types.ndarray(), vf: ti.types.ndarray(), resf: ivec3,
+def _gather(dim: ti.template(), u: ti.types.ndarray(), diag: ti.types.ndarray(), resf: ivec3,
             flat: ti.types.ndarray()) -> ti.f32:
     """The face velocity as a flat f64 vector; returns max |u| over the unknowns."""
     umax = 0.0
@@ -305,19 +301,19 @@ def _gather(dim: ti.template(), u: ti.types.ndarray(), vf: ti.types.ndarray(), r
         I = unlin(dim, f, resf)
         for a in ti.static(range(dim)):
             flat[f * dim + a] = ti.cast(u[I][a], ti.f64)
-            if vf[f * dim + a] > 0.0:
+            if diag[f * dim + a] > 0.0:
                 ti.atomic_max(umax, ti.abs(u[I][a]))
     return umax
 
 
 @ti.kernel
-def _scatter(dim: ti.template(), q: ti.types.ndarray(), vf: ti.types.ndarray(), resf: ivec3,
+def _scatter(dim: ti.template(), q: ti.types.ndarray(), diag: ti.types.ndarray(), resf: ivec3,
              u: ti.types.ndarray()):
     """u ← u* + δ on the unknowns."""
     for f in range(ncells(dim, resf)):
         I = unlin(dim, f, resf)
         for a in ti.static(range(dim)):
-            if vf[f * dim + a] > 0.0:
+            if diag[f * dim + a] > 0.0:
                 u[I][a] += ti.cast(q[f * dim + a], ti.f32)
 
 
@@ -441,11 +437,7 @@ def _from_mg(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, resf: ivec
                 z[f * dim + a] = zz
                 acc += r[f * dim + a] * zz
         part[blk] = acc
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for blk in range(nb):
-        tot += part[blk]
-    return tot
+    return block_total(part, nb)
 
 
 def fourier_number(nu: float, dx: float, duration: float) -> float:

@@ -55,11 +55,9 @@ def test_bubbles_in_water_rise_fast_and_leave_at_the_surface():
     sim = _tank(WATER, 5e-4, lo=0.6, hi=0.7)  # just below the surface (at 0.75 L)
     assert rise_speed(5e-4, 1000.0, 1e-3, 0.0728, 9.81) < 0.5   # capped at Mendelson's speed, not ρgr²/3μ = 0.8 m/s
     n0, m0 = sim.p.n, sim.p.total_mass()
-    left = 0
     for _ in range(6):
         st = sim.step(0.02)
-        left += st["n_bubbles_left"] if "n_bubbles_left" in st else 0
-    assert st["n_bubbles"] == 0
+    assert st["n_bubbles"] == 0 and st["n_bubbles_left"] == 20
     assert sim.p.n == n0 - 20 and sim.p.total_mass() == m0
 
 

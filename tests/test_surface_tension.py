@@ -8,7 +8,7 @@ from taichi_sheets.config import SolverParams, SurfaceTensionParams, apply_overr
 from taichi_sheets.materials import WATER, Liquid
 from taichi_sheets.scene import LiquidBody, Scene
 from taichi_sheets.scenes import load_scene
-from taichi_sheets.shapes import Box, Sphere
+from taichi_sheets.shapes import Sphere
 from taichi_sheets.solver import Simulation
 from taichi_sheets.surface_tension import capillary_dt, needed
 from taichi_sheets.validation import oscillating_drop, static_drop

@@ -1,6 +1,4 @@
 """The implicit variational viscosity (SPEC §11) against known answers, and its hard cases."""
-import math
-
 import numpy as np
 import pytest
 

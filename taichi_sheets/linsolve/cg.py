@@ -9,6 +9,8 @@ import math
 
 import taichi as ti
 
+from ..funcs import block_total
+
 BLOCK = 1024
 
 
@@ -62,11 +64,7 @@ def _jacobi(par: ti.template(), r: ti.types.ndarray(), diag: ti.types.ndarray(),
             z[c] = zc
             acc += r[c] * zc
         part[blk] = acc
-    tot = ti.cast(0.0, ti.f64)
-    ti.loop_config(serialize=True)
-    for blk in range(nb):
-        tot += part[blk]
-    return tot
+    return block_total(part, nb)
 
 
 def jacobi(par: bool, r, diag, z, n: int, part) -> float:
