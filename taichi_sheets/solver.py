@@ -105,6 +105,8 @@ class Simulation:
             self.tension = surface_tension.SurfaceTension(self.grid, params.surface_tension, mat.density,
                                                           mat.surface_tension)
         self._dt_by = "cfl"
+        self._frame_dt_by = {}  # which limit set each substep of the current frame (stats)
+        self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
         self._held_on = False  # nozzles hold their mouth's faces in the viscous solve while they pour
         self.t = 0.0
         self.frame = 0
@@ -214,10 +216,11 @@ class Simulation:
         if self.pressure.V0 is None:
             self.pressure.V0 = self.pressure.volume()
         if self.viscosity is not None and self.viscosity.active:
-            with self._stage("viscosity"):                             # implicit 2μD(u), Batty & Bridson,
-                self.pressure.project(dt, control=False)               # on a projected u: the viscous step
-                self.viscosity.solve(dt, self.scene.material.density)  # then cannot shear the hydrostatic
-        with self._stage("pressure"):                                  # part of u* (a tank at rest stays so)
+            with self._stage("pressure"):                              # viscosity acts on a projected u, so
+                self.pressure.project(dt, control=False)               # it cannot shear the hydrostatic part
+            with self._stage("viscosity"):                             # of u* (a tank at rest stays so)
+                self.viscosity.solve(dt, self.scene.material.density)  # implicit 2μD(u), Batty & Bridson
+        with self._stage("pressure"):
             self.pressure.project(dt)                                  # ghost fluid, solids, PI volume
         with self._stage("extrapolate"):
             extrapolate.extrapolate(g, prm.extrapolation_layers)       # §1.10
@@ -320,10 +323,9 @@ class Simulation:
             **self._take_frame_counts(),
             **({"n_bubbles": self.n_bubbles(), "n_bubbles_left": self.counters["bubbles_left"]}
                if self.bubbles.specs else {}),
-            "dt_limit": max(getattr(self, "_frame_dt_by", {}) or {"cfl": 0}, key=lambda k: self._frame_dt_by.get(k, 0)),
-            "dt_limits": dict(getattr(self, "_frame_dt_by", {})),
-            **(getattr(self, "_frame_visc", dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0))
-               if self.viscous else {}),
+            "dt_limit": max(self._frame_dt_by, key=self._frame_dt_by.get) if self._frame_dt_by else "none",
+            "dt_limits": dict(self._frame_dt_by),
+            **(self._frame_visc if self.viscous else {}),
         }
 
     def n_bubbles(self) -> int:
