@@ -63,6 +63,11 @@ def init(arch: str = "cpu", *, debug: bool = False, quiet: bool = False) -> str:
             cfg_optimization=False, debug=debug, log_level=ti.WARN)
     if resolved == "vulkan" and "llvmpipe" in str(getattr(ti.lang.impl.get_runtime(), "prog", "")).lower():
         raise ConfigError("--arch vulkan found only a software device (llvmpipe); use --arch cpu")
+    ran = str(ti.lang.impl.current_cfg().arch).rsplit(".", 1)[-1]
+    if resolved != "cpu" and ran != resolved:  # Taichi falls back to the CPU when a device is missing
+        ti.reset()
+        raise ConfigError(f"--arch {arch}: no {resolved} device answers on this machine (Taichi fell back to "
+                          f"{ran}); use --arch cpu, or --arch gpu to take whichever GPU exists")
     _current = resolved
     if not quiet:
         print(f"taichi-sheets: running on Taichi {resolved} backend", file=sys.stderr)

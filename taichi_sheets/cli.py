@@ -10,7 +10,7 @@ from .errors import ConfigError, SimulationError
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, no usage dump
-        print(f"taichi-sheets: error: {message} (see `taichi-sheets {self.prog.split()[-1]} --help`)",
+        print(f"taichi-sheets: error: {message} (see `{self.prog} --help`)",
               file=sys.stderr)
         raise SystemExit(2)
 
@@ -32,8 +32,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a solver (cfl, pressure.tol, ...) or scene (scene.a, ...) parameter")
     r.add_argument("--no-render", action="store_true", help="write no preview images")
     r.add_argument("--no-mesh", action="store_true", help="write no surface meshes")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=None, help="random seed (default 0; --resume: the recorded one)")
     r.add_argument("--resume", action="store_true", help="continue the run in --out from its last frame")
+    r.add_argument("--overwrite", action="store_true", help="replace the run that --out holds (default: refuse)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.add_argument("--width", type=int, default=480, help="image width in pixels")
     r.add_argument("--height", type=int, default=270, help="image height in pixels")
@@ -155,7 +156,11 @@ def _progress_iter(items, what):
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # name the subcommand whose --help lists the valid options
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        sub.choices[args.cmd].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         if args.cmd == "list":
             _list(args.params)
@@ -164,7 +169,7 @@ def main(argv=None) -> int:
             out = run(RunSettings(scene=args.scene, out=args.out, frames=args.frames, fps=args.fps, res=args.res,
                                   dim=args.dim, arch=args.arch, sets=split_sets(args.set),
                                   render=not args.no_render, mesh=not args.no_mesh, seed=args.seed,
-                                  resume=args.resume, progress=not args.quiet, width=args.width,
+                                  resume=args.resume, overwrite=args.overwrite, progress=not args.quiet, width=args.width,
                                   height=args.height, spp=args.spp, preview=args.preview))
             print(f"wrote {out}")
         elif args.cmd == "render":

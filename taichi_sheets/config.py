@@ -79,6 +79,13 @@ class PressureParams(Validated):
     mg_omega: float = param(0.67, 0.0, 1.0, lo_open=True, doc="Jacobi damping factor")
     volume_correction: bool = param(True, choices=(True, False),
                                     doc="PI control of the liquid volume (SPEC §1.9)")
+    volume_deadband: float = param(1e-4, 0.0, 0.1, unit="× V0",
+                                   doc="relative volume error the PI controller ignores (neither acts nor "
+                                   "integrates): a tank at rest measures round-off, and integrating it winds up")
+    volume_max_shift: float = param(0.1, 0.0, 1.0, lo_open=True, unit="Δx per substep",
+                                    doc="largest mean shift of the free surface the controller may ask of one "
+                                    "substep (its volume change passes through the surface cells: a nearly full "
+                                    "tank has few); while it saturates it stops integrating (anti-windup)")
     multigrid: bool = param(True, choices=(True, False),
                             doc="multigrid preconditioner (false: Jacobi-preconditioned CG)")
 

@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from .errors import ConfigError
 
 PLY_FIELDS = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"), ("vy", "<f4"), ("vz", "<f4"),
               ("radius", "<f4"), ("mass", "<f4"), ("flags", "<i4")]
@@ -46,11 +49,21 @@ def write_ply(path, x, v, radius, mass, flags) -> None:
 
 
 def read_ply(path) -> np.ndarray:
-    """Read a PLY written by `write_ply` into a structured array."""
+    """Read a PLY written by `write_ply` into a structured array; a damaged file is a ConfigError
+    that names it (a truncated copy, another program's PLY)."""
     raw = Path(path).read_bytes()
-    end = raw.index(b"end_header\n") + len(b"end_header\n")
-    head = raw[:end].decode("ascii").splitlines()
-    n = int(next(h for h in head if h.startswith("element vertex")).split()[-1])
+    try:
+        end = raw.index(b"end_header\n") + len(b"end_header\n")
+        head = raw[:end].decode("ascii").splitlines()
+        n = int(next(h for h in head if h.startswith("element vertex")).split()[-1])
+        props = [h.split()[-1] for h in head if h.startswith("property")]
+    except (ValueError, StopIteration, UnicodeDecodeError):
+        raise ConfigError(f"{str(path)!r} is not a particle PLY (no readable header)") from None
+    if props != [name for name, _ in PLY_FIELDS]:
+        raise ConfigError(f"{str(path)!r}: properties {props} are not taichi-sheets' {[f for f, _ in PLY_FIELDS]}")
+    have = (len(raw) - end) // np.dtype(PLY_FIELDS).itemsize
+    if have < n:
+        raise ConfigError(f"{str(path)!r} is truncated: its header declares {n} particles, the file holds {have}")
     return np.frombuffer(raw[end:], dtype=PLY_FIELDS, count=n)
 
 
@@ -59,7 +72,10 @@ def write_json(path, obj) -> None:
 
 
 def read_json(path) -> dict:
-    return json.loads(Path(path).read_text())
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{str(path)!r} is not valid JSON ({e})") from None
 
 
 def _jsonable(o):
@@ -84,7 +100,19 @@ def read_stats(path) -> list[dict]:
     p = Path(path)
     if not p.exists():
         return []
-    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
+    rows = []
+    for k, line in enumerate(p.read_text(errors="replace").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"{str(p)!r} line {k} is not a stats row ({e.msg}); delete the file's bad "
+                              "lines or start a new run") from None
+        if not isinstance(row, dict) or "frame" not in row:
+            raise ConfigError(f"{str(p)!r} line {k} is not a stats row (no 'frame')")
+        rows.append(row)
+    return rows
 
 
 def save_checkpoint(path, state: dict) -> None:
@@ -95,5 +123,9 @@ def save_checkpoint(path, state: dict) -> None:
 
 
 def load_checkpoint(path) -> dict:
-    with np.load(path) as d:
-        return {k: d[k] for k in d.files}
+    try:
+        with np.load(path) as d:
+            return {k: d[k] for k in d.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise ConfigError(f"checkpoint {str(path)!r} is unreadable ({type(e).__name__}: {e}); it is truncated "
+                          "or damaged: delete it to restart the run from frame 0") from None

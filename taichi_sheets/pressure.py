@@ -13,6 +13,8 @@ with equal sweeps before and after, so the V-cycle is a fixed symmetric operator
 All levels live in one flat array (per-level offsets), so kernels compile once, not per level.
 """
 
+import math
+
 import numpy as np
 import taichi as ti
 
@@ -286,16 +288,54 @@ class PressureSolver:
 
     def _volume_target(self, dt: float) -> float:
         """Divergence target c (1/s) of the PI controller: x = (V − V0)/V0, y += x·dt,
-        kp = 2.3/(25·dt), ki = kp²/16, c = −(kp·x + ki·y)/(x + 1)."""
+        kp = 2.3/(25·dt), ki = kp²/16, c = −(kp·x + ki·y)/(x + 1); guarded three ways, since a
+        controller that cannot act winds up and blows the run up (issue 13):
+        - a liquid that touches no air (a full closed tank) cannot change its volume: the
+          projection's Neumann problem has a solution only for a zero-mean target, so c = 0;
+        - |x| below `volume_deadband` is not integrated (round-off of a tank at rest);
+        - |c| is capped where the surface would move by more than `volume_max_shift` cells per
+          substep (few surface cells, as in a nearly full tank), and y does not integrate while it is."""
+        prm = self.params
         V = self.volume()
         self.last["volume"] = V
-        if not self.params.volume_correction or not self.V0:
+        self.last["volume_control"] = "off"
+        if not prm.volume_correction or not self.V0:
+            return 0.0
+        sealed, n_liquid, n_surface = self.topology()
+        if sealed:
+            self.last["volume_control"] = "sealed"
             return 0.0
         x = (V - self.V0) / self.V0
-        self.y += x * dt
+        if abs(x) < prm.volume_deadband:
+            x = 0.0
+        y = self.y + x * dt
         kp = 2.3 / (25.0 * dt)
         ki = kp * kp / 16.0
-        return -(kp * x + ki * self.y) / (x + 1.0)
+        c = -(kp * x + ki * y) / (x + 1.0)
+        # c·dt·N_liquid cells of volume pass through N_surface cells: the surface moves by that over their
+        # count (cells); a nearly full tank has a handful, and all of the correction jets through them
+        cmax = prm.volume_max_shift * n_surface / max(n_liquid, 1) / dt
+        if abs(c) > cmax:
+            self.last["volume_control"] = "saturated"
+            return math.copysign(cmax, c)
+        self.y = y
+        self.last["volume_control"] = "on"
+        return c
+
+    def topology(self) -> tuple[bool, int, int]:
+        """(sealed, liquid cells, surface cells): sealed when some face-connected body of liquid
+        cells borders no air cell (it fills a closed container), so no divergence target can act on
+        it; surface cells are liquid cells with an air face neighbour."""
+        from scipy import ndimage
+        ct = self.grid.ctype.to_numpy().reshape(tuple(reversed(self.grid.res)))  # x fastest
+        liquid, air = ct == LIQUID, ct == AIR
+        n_liquid = int(np.count_nonzero(liquid))
+        if n_liquid == 0 or not air.any():
+            return n_liquid > 0, n_liquid, 0
+        surface = ndimage.binary_dilation(air) & liquid
+        labels, n = ndimage.label(liquid)
+        wet = np.unique(labels[surface])
+        return bool(np.count_nonzero(wet) < n), n_liquid, int(np.count_nonzero(surface))
 
     # -- projection ------------------------------------------------------------------------------
     def assemble(self, dt: float, target: float = 0.0, jump: float | None = None) -> float:

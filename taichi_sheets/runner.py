@@ -34,8 +34,9 @@ class RunSettings:
     height: int = 270
     spp: int = 2
     preview: bool = False
-    seed: int = 0
+    seed: int | None = None  # None: 0 for a new run, the recorded seed on --resume
     resume: bool = False
+    overwrite: bool = False
     progress: bool = True
 
     def validate(self):
@@ -47,7 +48,8 @@ class RunSettings:
             check_value("--res", self.res, dict(lo=8, hi=2048, unit="cells across the longest side"))
         if self.dim is not None and self.dim not in (2, 3):
             raise ConfigError(f"--dim {self.dim} is not valid: one of 2, 3")
-        check_value("--seed", self.seed, dict(lo=0, hi=2 ** 31 - 1))
+        if self.seed is not None:
+            check_value("--seed", self.seed, dict(lo=0, hi=2 ** 31 - 1))
 
 
 def split_sets(items: list[str]) -> dict[str, str]:
@@ -78,6 +80,54 @@ def override_material(mat, items: dict[str, str]):
     return dataclasses.replace(mat, **kv) if kv else mat
 
 
+# what a run folder holds (`--overwrite` removes exactly these, nothing else the user keeps there)
+RUN_FILES = ("scene.json", "stats.jsonl", CHECKPOINT, "render.mp4")
+RUN_GLOBS = ("particles/*.ply", "render/*.png", "mesh/*.ply", "mesh/*.obj", "turntable/*.png")
+
+
+def _claim_folder(out: Path, overwrite: bool) -> None:
+    """A new run never writes into another run's folder: its frames would mix with the old ones
+    (a 12-frame run over a 48-frame one leaves frames 13-48 behind)."""
+    old = [f for f in RUN_FILES if (out / f).exists()] + [g for g in RUN_GLOBS if any(out.glob(g))]
+    if not old:
+        return
+    if not overwrite:
+        what = "a run"
+        try:
+            r = cache.read_json(out / "scene.json")["run"]
+            n = len(list(out.glob("particles/*.ply")))
+            what = f"a run of {r['scene']!r} ({n} of {r['frames']} frames)"
+        except Exception:  # noqa: BLE001 - only the message's detail depends on it
+            pass
+        raise ConfigError(f"--out {str(out)!r} already holds {what}: add --resume to continue it, "
+                          "--overwrite to replace it, or name another --out")
+    for f in RUN_FILES:
+        (out / f).unlink(missing_ok=True)
+    for g in RUN_GLOBS:
+        for f in out.glob(g):
+            f.unlink()
+
+
+def _adopt_recorded(s: RunSettings, meta: dict, where: Path) -> None:
+    """--resume continues the recorded run: settings given again must match it (a different --res or
+    --set would silently be ignored otherwise); --frames may extend it."""
+    try:
+        r = meta["run"]
+        rec = dict(scene=r["scene"], dim=r["dim"], res=r["res"], seed=r["seed"], sets=r["sets"], fps=r["fps"])
+    except (KeyError, TypeError) as e:
+        raise ConfigError(f"--resume: {str(where)!r} is not a taichi-sheets run record (missing {e})") from None
+    given = dict(dim=s.dim, res=s.res, seed=s.seed, fps=s.fps, sets=s.sets or None)
+    diff = [f"--{k} {v!r} (recorded {rec[k]!r})" for k, v in given.items() if v is not None and v != rec[k]]
+    if s.scene and s.scene != rec["scene"] and Path(s.scene).resolve() != Path(rec["scene"]).resolve():
+        diff.insert(0, f"scene {s.scene!r} (recorded {rec['scene']!r})")
+    if diff:
+        raise ConfigError(f"--resume: {', '.join(diff)} differ from the run in {str(where.parent)!r}; "
+                          "resume with the recorded settings, or start a new run (another --out or --overwrite)")
+    s.scene, s.dim, s.res, s.seed, s.sets, s.fps = (rec[k] for k in ("scene", "dim", "res", "seed", "sets", "fps"))
+    s.frames = r["frames"] if s.frames is None else s.frames
+    s.render, s.mesh = r.get("render", s.render), r.get("mesh", s.mesh)
+
+
 def _progress(enabled: bool, total: int, done: int):
     if not enabled or not sys.stderr.isatty():
         return None
@@ -94,20 +144,24 @@ def run(s: RunSettings) -> Path:
     s.validate()
     out = Path(s.out or f"out/{Path(s.scene).stem}")
     meta_path = out / "scene.json"
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} is a file, not a folder: name a folder (it is created if missing)")
     if s.resume:
         if not meta_path.exists():
             raise ConfigError(f"--resume: {str(out)!r} holds no scene.json to resume from")
-        meta = cache.read_json(meta_path)
-        r = meta["run"]
-        s.scene, s.dim, s.res, s.seed, s.sets = r["scene"], r["dim"], r["res"], r["seed"], r["sets"]
-        s.fps = r["fps"] if s.fps is None else s.fps
-        s.frames = r["frames"] if s.frames is None else s.frames
-        s.render, s.mesh = r.get("render", s.render), r.get("mesh", s.mesh)
+        _adopt_recorded(s, cache.read_json(meta_path), meta_path)
+    else:
+        _claim_folder(out, s.overwrite)
+    if s.seed is None:
+        s.seed = 0
     sets = dict(s.sets)
     scene_sets = {k[len("scene."):]: v for k, v in sets.items() if k.startswith("scene.")}
     mat_sets = {k[len("material."):]: v for k, v in sets.items() if k.startswith("material.")}
     solver_sets = {k: v for k, v in sets.items() if not k.startswith(("scene.", "material."))}
     scene = load_scene(s.scene, s.dim, scene_sets)
+    if not scene.liquids and not scene.emitters:
+        raise ConfigError(f"scene {scene.name!r} has no liquid and no emitter: nothing to simulate "
+                          "(give it a LiquidBody or a Nozzle)")
     params = apply_overrides(SolverParams(), {**scene.solver, **solver_sets})  # the scene's defaults, then --set
     scene.material = override_material(scene.material, mat_sets)
     frames = s.frames if s.frames is not None else scene.frames
@@ -118,10 +172,18 @@ def run(s: RunSettings) -> Path:
     sim = Simulation(scene, params, res=res, seed=s.seed)
 
     for sub in ("particles",) + (("render",) if s.render else ()):
-        (out / sub).mkdir(parents=True, exist_ok=True)
+        try:
+            (out / sub).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError(f"--out {str(out)!r}: cannot create {sub}/ ({e.strerror})") from None
     rows = []
     if s.resume and (out / CHECKPOINT).exists():
-        sim.load_state(cache.load_checkpoint(out / CHECKPOINT))
+        state = cache.load_checkpoint(out / CHECKPOINT)
+        try:
+            sim.load_state(state)
+        except (KeyError, ValueError) as e:
+            raise ConfigError(f"checkpoint {str(out / CHECKPOINT)!r} does not fit this run ({type(e).__name__}: "
+                              f"{e}); delete it to restart from frame 0") from None
         rows = [r for r in cache.read_stats(out / "stats.jsonl") if r["frame"] <= sim.frame]
     meta = {
         "version": __version__, "backend": arch, "seed": s.seed,

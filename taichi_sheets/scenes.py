@@ -60,6 +60,12 @@ def load_scene(spec: str, dim: int | None = None, overrides: dict[str, str] | No
         scene = mod.build(**kwargs)
     except (TypeError, ValueError) as e:  # ConfigError included: say which inputs made the scene
         raise ConfigError(f"{where}: {e}") from None
+    except Exception as e:  # noqa: BLE001 - a user's build() may raise anything: one line, exit 2
+        tb = e.__traceback__
+        while tb.tb_next is not None:
+            tb = tb.tb_next
+        at = f" at {Path(tb.tb_frame.f_code.co_filename).name}:{tb.tb_lineno}"
+        raise ConfigError(f"{where}: build() raised {type(e).__name__}: {e}{at}") from None
     if not isinstance(scene, Scene):
         raise ConfigError(f"scene {spec!r}: build() returned {type(scene).__name__}, not a Scene")
     scene.validate()

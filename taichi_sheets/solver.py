@@ -153,7 +153,7 @@ class Simulation:
         t_end = self.t + frame_dt
         n_sub, iters, self._frame_cfl = 0, 0, 0.0
         self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
-        self._frame_dt_by = {}
+        self._frame_dt_by, self._frame_vc = {}, {}
         wall = time.perf_counter()
         while self.t < t_end - 1e-12 * max(1.0, t_end):
             remain = t_end - self.t
@@ -165,6 +165,8 @@ class Simulation:
                 dt, by = 0.5 * remain, "frame"  # avoid a sliver of a last substep
             self._frame_dt_by[by] = self._frame_dt_by.get(by, 0) + 1
             self.substep(dt)
+            vc = self.pressure.last.get("volume_control", "off")
+            self._frame_vc[vc] = self._frame_vc.get(vc, 0) + 1
             n_sub += 1
             iters += self.pressure.last["iters"]
             if self.viscosity is not None:
@@ -173,10 +175,13 @@ class Simulation:
                 fv["visc_residual"] = max(fv["visc_residual"], lv["residual"])
                 fv["visc_unconverged"] += 0 if lv["converged"] else 1
             if n_sub > self.params.max_substeps:
+                hint = (f"each frame is {frame_dt:.3g} s and dt is {dt:.3g} s (set by the {by} limit): raise --fps "
+                        "(shorter frames) or --set max_substeps=N")
+                if by == "cfl":  # the speed sets dt: it may be a real blow-up
+                    hint += "; if max speed is far above the scene's, the flow is unstable: lower cfl"
                 raise SimulationError(
-                    f"blow-up at t = {self.t:.4g} s: more than max_substeps = {self.params.max_substeps} "
-                    f"substeps in one frame (max speed {self._speed:.3g} m/s). Hint: the flow is unstable or "
-                    "too fast for this resolution; check the scene's velocities, or lower the frame rate")
+                    f"at t = {self.t:.4g} s: more than max_substeps = {self.params.max_substeps} substeps in one "
+                    f"frame (max speed {self._speed:.3g} m/s). Hint: {hint}")
         self.t = t_end
         self.frame += 1
         self._drop_dead()
@@ -343,6 +348,7 @@ class Simulation:
                if self.bubbles.specs else {}),
             "dt_limit": max(self._frame_dt_by, key=self._frame_dt_by.get) if self._frame_dt_by else "none",
             "dt_limits": dict(self._frame_dt_by),
+            "volume_control": dict(getattr(self, "_frame_vc", {})),  # substeps per controller state
             **(self._frame_visc if self.viscous else {}),
         }
 

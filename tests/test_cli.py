@@ -171,3 +171,73 @@ def test_3d_run_writes_meshes_and_images_and_render_makes_turntable_and_video(tm
     assert rc == 2 and "--width 3" in err and "[8, 8192]" in err
     rc, err = _cli(["render", str(tmp_path / "nothing")], capsys)
     assert rc == 2 and "no scene.json" in err
+
+
+def _one_line_exit_2(args, capsys, *words):
+    rc, err = _cli(args, capsys)
+    assert rc == 2, (args, rc, err)
+    lines = [ln for ln in err.splitlines() if not ln.startswith(("render: ", "taichi-sheets: running"))]  # progress
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+    return err
+
+
+def test_a_new_users_mistakes_exit_2_with_one_line_that_names_them(tmp_path, capsys):
+    """SPEC §13 hard cases found by trying the CLI as a new user would (issue 13)."""
+    base = ["--res", "16", "--dim", "2", "--no-render", "--quiet"]
+    run = tmp_path / "run"
+    assert _cli(["run", "hydrostatic", *base, "--frames", "2", "--out", str(run)], capsys)[0] == 0
+    # --out naming a file
+    (tmp_path / "afile").write_text("x")
+    _one_line_exit_2(["run", "hydrostatic", *base, "--out", str(tmp_path / "afile")], capsys, "afile", "not a folder")
+    # a new run into a folder that holds a run: refused (frames would mix); --overwrite replaces it
+    _one_line_exit_2(["run", "hydrostatic", *base, "--frames", "1", "--out", str(run)], capsys,
+                     "already holds a run of 'hydrostatic' (2 of 2 frames)", "--resume", "--overwrite")
+    # --resume with settings that differ from the recorded run: refused, naming each difference
+    err = _one_line_exit_2(["run", "hydrostatic", "--resume", "--out", str(run), "--res", "24", "--seed", "3",
+                            "--set", "cfl=0.5"], capsys, "--res 24 (recorded 16)", "--seed 3 (recorded 0)", "cfl")
+    _one_line_exit_2(["run", "dam-break", "--resume", "--out", str(run)], capsys, "scene 'dam-break'")
+    # damaged caches: a truncated PLY (render), a truncated checkpoint and a bad stats line (resume)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for f in ("scene.json", "stats.jsonl", "checkpoint.npz"):
+        (bad / f).write_bytes((run / f).read_bytes())
+    (bad / "particles").mkdir()
+    (bad / "particles" / "0001.ply").write_bytes((run / "particles" / "0001.ply").read_bytes()[:400])
+    _one_line_exit_2(["render", str(bad), "--preview", "--width", "32", "--height", "18"], capsys,
+                     "0001.ply", "truncated")
+    (bad / "stats.jsonl").write_text((run / "stats.jsonl").read_text() + "{bad\n")
+    _one_line_exit_2(["run", "hydrostatic", "--resume", "--out", str(bad), "--frames", "3", "--quiet"], capsys,
+                     "stats.jsonl", "line 3")
+    (bad / "checkpoint.npz").write_bytes((run / "checkpoint.npz").read_bytes()[:1000])
+    _one_line_exit_2(["run", "hydrostatic", "--resume", "--out", str(bad), "--frames", "3", "--quiet"], capsys,
+                     "checkpoint", "delete it")
+    # a scene whose build() raises, and one with nothing in it
+    f = _scene_file(tmp_path, "def build():\n    return 1 / 0\n")
+    _one_line_exit_2(["run", f, "--out", str(tmp_path / "z")], capsys, "ZeroDivisionError", "scene.py:4")
+    f = _scene_file(tmp_path, "def build():\n    return Scene('void', 2, (1.0, 1.0))\n")
+    _one_line_exit_2(["run", f, "--out", str(tmp_path / "v")], capsys, "no liquid and no emitter")
+    # a parser error names the right command
+    with pytest.raises(SystemExit) as e:
+        cli.main(["run", "hydrostatic", "-q"])
+    assert e.value.code == 2 and "(see `taichi-sheets run --help`)" in capsys.readouterr().err
+    # and the refused runs wrote nothing into the first run's folder
+    assert sorted(p.name for p in (run / "particles").iterdir()) == ["0001.ply", "0002.ply"]
+    assert cache.read_json(run / "scene.json")["run"]["res"] == 16
+    assert _cli(["run", "hydrostatic", *base, "--frames", "1", "--out", str(run), "--overwrite"], capsys)[0] == 0
+    assert sorted(p.name for p in (run / "particles").iterdir()) == ["0001.ply"]
+    assert [r["frame"] for r in cache.read_stats(run / "stats.jsonl")] == [1]
+
+
+def test_arch_cuda_without_cuda_is_refused_not_recorded_as_cuda():
+    code = ("from taichi_sheets import backend\n"
+            "print(backend._cuda_available())\n"
+            "try:\n    print(backend.init('cuda', quiet=True))\n"
+            "except Exception as e:\n    print(type(e).__name__, e)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    has_cuda, last = [ln for ln in r.stdout.splitlines() if ln.strip() and not ln.startswith("[Taichi]")][-2:]
+    if has_cuda == "True":  # pragma: no cover - a machine with CUDA
+        assert last == "cuda"
+    else:
+        assert last.startswith("ConfigError") and "--arch cuda" in last, r.stdout

@@ -20,8 +20,39 @@ def test_hydrostatic_tank_stays_at_rest(dim, res):
     for _ in range(20):
         st = sim.step(0.1)  # 2 s simulated
     V0 = sim.pressure.V0
-    assert st["max_speed"] <= 1e-3 * math.sqrt(9.81 * H), st["max_speed"]
-    assert abs(st["volume"] - V0) / V0 <= 0.005
+    # measured 6.8e-8 m/s (2D) and 1.9e-7 (3D), volume 5e-9 and 3e-10: ~10x that (the old 1e-3·√(gH) =
+    # 2.2e-3 m/s caught nothing short of a blow-up)
+    assert st["max_speed"] <= 2e-6, (st["max_speed"], math.sqrt(9.81 * H))
+    assert abs(st["volume"] - V0) / V0 <= 1e-7
+
+
+def test_a_tank_at_rest_stays_at_rest_for_a_minute_of_large_steps():
+    """The volume controller once integrated a resting tank's round-off (x ~ 1e-7) until it drove
+    the tank to 8.5e-5 m/s by t = 20 s and 0.8 m/s by 50 s (issue 13: `--fps 0.01`); its dead band keeps it out."""
+    sim = Simulation(load_scene("hydrostatic", 2), res=16)
+    st = sim.step(20.0)  # one long frame: 500 substeps at the gravity limit
+    assert st["max_speed"] < 1e-5, st["max_speed"]  # measured 1.9e-6 m/s (as without control); was 8.5e-5
+
+
+@pytest.mark.parametrize("dim,res,fill", [(2, 24, 1.0), (2, 24, 0.95), (3, 12, 1.0), (3, 12, 0.97)])
+def test_a_closed_tank_full_or_nearly_full_of_moving_liquid_finishes(dim, res, fill):
+    """Issue 13: a full closed tank blew up at 1e7 m/s in 0.03 s, a 95 % full one at 4e5 m/s. A liquid
+    that touches no air cannot change its volume (the projection's Neumann problem needs a zero-mean
+    target), and a nearly full one can only through its few surface cells."""
+    L = 0.2
+    v = (2.0, 0.6, 0.0)[:dim]
+    box = Box((0.0,) * dim, (L,) * (dim - 1) + (fill * L,))
+    sim = Simulation(Scene("full", dim, (L,) * dim, liquids=[LiquidBody(box, v)]), res=res)
+    m0 = sim.p.numpy()["m"].sum()
+    top = 0.0
+    for _ in range(12):
+        st = sim.step(1 / 24)  # 0.5 s: the liquid slams into the walls and sloshes
+        top = max(top, st["max_speed"])
+    assert top < 4.0, top  # measured 0.8-2.1 m/s; without the guards a blow-up
+    assert sim.p.numpy()["m"].sum() == m0
+    if fill < 1.0:  # (a full tank's Σ min(ρ, 1) reads low wherever particles bunch: not a volume)
+        # measured 0.4 % (2D, 95 %); 4.3 % (3D, 97 %: sealed most substeps, so the controller rests)
+        assert abs(st["volume"] / sim.pressure.V0 - 1.0) < 0.06
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -1,4 +1,5 @@
 """The headless renderer: silhouettes where optics says, reproducible images, a stored baseline."""
+import os
 from pathlib import Path
 
 import numpy as np
@@ -61,10 +62,12 @@ def test_dam_break_render_matches_stored_baseline():
     x, dx, size = _dam_break_frame()
     img, _, _ = render_frame(x, dx, size, "water", None, 0.0, 48, 32, 2)
     path = DATA / "dam_break_48x32.png"
-    if not path.exists():  # first run on a new baseline: write it (commit it after looking at it)
+    if os.environ.get("TAICHI_SHEETS_WRITE_BASELINE") == "1":  # a deliberate new baseline: look, then commit
         DATA.mkdir(exist_ok=True)
         iio.imwrite(path, img)
-        pytest.skip("baseline written")
+    if not path.exists():  # a missing baseline is a failure, not a skip: the test would check nothing
+        pytest.fail(f"render baseline {path} is missing; write it with TAICHI_SHEETS_WRITE_BASELINE=1, "
+                    "look at it and commit it")
     base = iio.imread(path).astype(float)
 
     def changed(im):  # fraction of pixels that differ visibly (by more than 12/255 in some channel)

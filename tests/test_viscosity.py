@@ -216,7 +216,7 @@ def test_a_resumed_viscous_run_is_the_same_run():
 
 
 @pytest.mark.parametrize("tension,bound,coupling", [("false", 2e-8, "split"), ("true", 1e-4, "split"),
-                                                   ("true", 1e-4, "stokes")])
+                                                   pytest.param("true", 1e-4, "stokes", marks=pytest.mark.slow)])
 def test_a_viscous_tank_at_rest_stays_at_rest(tension, bound, coupling):
     """Viscosity acts on the velocity after a first projection: on u* (gravity added) its no-slip
     walls sheared the column and set a resting honey tank circulating at 16-26 mm/s. Measured now:
