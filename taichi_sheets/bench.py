@@ -4,6 +4,7 @@ the `bench` extra, is installed)."""
 from __future__ import annotations
 
 import json
+import math
 import platform
 
 import numpy as np
@@ -36,7 +37,7 @@ def _profiled_substeps(sim, dt: float, n: int) -> tuple[list, list]:
     return totals, rows
 
 
-def dam_break(out: Path, quick: bool, arch: str) -> dict:
+def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
     from .validation import dam_break_front, front_errors
     levels = (8, 16) if quick else (8, 16, 24, 32)
     dam_break_front(8, T_values=(0.5,))  # compile every kernel before timing
@@ -52,6 +53,23 @@ def dam_break(out: Path, quick: bool, arch: str) -> dict:
                          max_abs_err_ref=max(abs(v) for v in e["err_ref"])))
     res = {"benchmark": "dam_break_2d", "machine": _machine(arch), "rows": rows,
            "reference": "taichi_sheets/reference/dam_break_sph_reference.csv (PySPH EDAC); experiment: Martin & Moyce 1952"}
+    peer_rows = []
+    if peers:  # the same nondimensional dam break with SPlisHSPlasH's DFSPH, in a subprocess (peers.py)
+        from .peers import SPLISHSPLASH, dam_break_splishsplash, splishsplash_unavailable
+        why = splishsplash_unavailable()
+        if why:
+            print(f"--peers: {SPLISHSPLASH} skipped: {why}")
+            res["peers"] = [dict(solver=SPLISHSPLASH, skipped=why, rows=[])]
+        else:
+            for n in ((20, 30) if quick else (20, 30, 40, 50)):
+                r = dam_break_splishsplash(n)
+                e = front_errors(r)
+                sim_s = r["T"][-1] / math.sqrt(2 * 9.81 / 0.146)
+                peer_rows.append(dict(particles_per_a=n, particles=r["particles"], wall_s=r["wall_s"], sim_s=sim_s,
+                                      steps=r["steps"], wall_per_sim_s=r["wall_s"] / sim_s, T=r["T"], Z=r["Z"],
+                                      err_ref=e["err_ref"], dev_exp=e["dev_exp"],
+                                      max_abs_err_ref=max(abs(v) for v in e["err_ref"])))
+            res["peers"] = [dict(solver=SPLISHSPLASH, rows=peer_rows)]
     print(f"\n2D dam break (a × 2a column, 5a tank), front Z = x/a at T = t·sqrt(2g/a); backend {arch}")
     print(f"{'cells/a':>7} {'particles':>9} {'wall s/sim s':>12} {'p-substeps/s':>12}  "
           f"{'err vs SPH at T=1,2,3':>24}  {'vs Martin&Moyce T=1,2,3':>26}")
@@ -61,6 +79,13 @@ def dam_break(out: Path, quick: bool, arch: str) -> dict:
         ex = " ".join(f"{100 * r['dev_exp'][i]:+6.1f}%" for i in pick)
         print(f"{r['cells_per_a']:>7} {r['particles']:>9} {r['wall_per_sim_s']:>12.2f} "
               f"{r['particle_substeps_per_s']:>12.3g}  {er:>24}  {ex:>26}")
+    for r in peer_rows:
+        er = " ".join(f"{100 * v:+6.1f}%" for v in r["err_ref"])
+        ex = " ".join(f"{100 * v:+6.1f}%" for v in r["dev_exp"])
+        print(f"{'DFSPH':>5}{r['particles_per_a']:>2} {r['particles']:>9} {r['wall_per_sim_s']:>12.2f} "
+              f"{r['particles'] * r['steps'] / r['wall_s']:>12.3g}  {er:>24}  {ex:>26}")
+    if peer_rows:
+        print(f"(DFSPHn: {res['peers'][0]['solver']} at n particles across a, T ≈ 1, 2, 3 at its first step past each)")
     out.mkdir(parents=True, exist_ok=True)
     (out / "dam_break.json").write_text(json.dumps(res, indent=2) + "\n")
     try:
@@ -68,9 +93,16 @@ def dam_break(out: Path, quick: bool, arch: str) -> dict:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(5.5, 4))
-        ax.loglog([r["wall_per_sim_s"] for r in rows], [100 * r["max_abs_err_ref"] for r in rows], "o-")
+        ax.loglog([r["wall_per_sim_s"] for r in rows], [100 * r["max_abs_err_ref"] for r in rows], "o-",
+                  label="taichi-sheets")
         for r in rows:
             ax.annotate(f"{r['cells_per_a']} cells/a", (r["wall_per_sim_s"], 100 * r["max_abs_err_ref"]))
+        if peer_rows:
+            ax.loglog([r["wall_per_sim_s"] for r in peer_rows], [100 * r["max_abs_err_ref"] for r in peer_rows], "s--",
+                      label=res["peers"][0]["solver"])
+            for r in peer_rows:
+                ax.annotate(f"{r['particles_per_a']}/a", (r["wall_per_sim_s"], 100 * r["max_abs_err_ref"]))
+            ax.legend(fontsize=8)
         ax.set_xlabel("wall seconds per simulated second")
         ax.set_ylabel("max front error vs SPH reference, T∈[1,3] (%)")
         ax.set_title(f"2D dam break, taichi-sheets {__version__} ({arch})")
@@ -310,7 +342,7 @@ def main(args) -> None:
     arch = backend.init(args.arch)
     out = Path(args.out)
     if args.what == "dam-break":
-        dam_break(out, args.quick, arch)
+        dam_break(out, args.quick, arch, peers=args.peers)
     elif args.what == "render":
         render(out, arch, (24, 32) if args.quick else (24, 32, 48))
     elif args.what == "sheets":

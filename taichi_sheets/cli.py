@@ -56,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks (JSON under benchmarks/results/ plus a table)")
     b.add_argument("what", choices=("dam-break", "breakdown", "sheets", "render", "compare", "viscosity", "tension"))
     b.add_argument("--quick", action="store_true", help="fewer, coarser resolutions")
+    b.add_argument("--peers", action="store_true", help="dam-break: also SPlisHSPlasH's DFSPH on the same case "
+                   "(the `peers` extra)")
     b.add_argument("--res", type=int, default=64, help="breakdown, sheets, viscosity: cells across the longest side")
     b.add_argument("--scene", default=None, help="breakdown: drop (default), crown or honey; sheets: sheet (default) "
                    "or crown; compare: crown (default) or drop")

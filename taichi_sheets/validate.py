@@ -32,6 +32,9 @@ class Case:
     quick: tuple
     measure: Callable = field(repr=False)   # res -> (error ≥ 0, details dict)
     physics: str = "core"
+    # an established solver on the same case, side by side (`peers.py`): its name, why it cannot run
+    # here (None: it can), res -> (error, details), and its resolutions (full, quick) in its own unit
+    peer: tuple | None = field(default=None, repr=False)   # (name, unavailable(), measure, unit, full, quick)
 
 
 def _hydrostatic(res):
@@ -70,6 +73,22 @@ def _dam_break(dim):
         return max(abs(v) for v in e["err_ref"]), {"Z": r["Z"], "err_ref": e["err_ref"], "dev_exp": e["dev_exp"],
                                                    "particles": r["particles"]}
     return run
+
+
+def _dam_break_splishsplash(n):
+    from .peers import dam_break_splishsplash
+    from .validation import front_errors
+    r = dam_break_splishsplash(n, T_values=(1.0, 2.0, 3.0))
+    e = front_errors(r)
+    return max(abs(v) for v in e["err_ref"]), {"Z": r["Z"], "err_ref": e["err_ref"], "dev_exp": e["dev_exp"],
+                                               "particles": r["particles"], "steps": r["steps"],
+                                               "step_wall_s": r["wall_s"]}
+
+
+def _peer_sph():
+    from .peers import SPLISHSPLASH, splishsplash_unavailable
+    return (SPLISHSPLASH, splishsplash_unavailable, _dam_break_splishsplash, "particles per a", (20, 30, 40, 50),
+            (20, 30, 50))
 
 
 def _film(upper):
@@ -120,7 +139,7 @@ CASES = [
          "cells across", (16, 32, 64, 128), (16, 32, 64), _poisson),
     Case("dam_break_2d", "max over T = 1, 2, 3 of |Z − Z_ref| / Z_ref (surge front)",
          "PySPH EDAC (taichi_sheets/reference/dam_break_sph_reference.csv); Martin & Moyce 1952 beside it",
-         "cells per a", (8, 16, 24, 32), (8, 12, 16), _dam_break(2)),
+         "cells per a", (8, 16, 24, 32), (8, 12, 16), _dam_break(2), peer=_peer_sph()),
     Case("dam_break_3d", "as dam_break_2d, a 3D slab 0.5a deep", "the same PySPH front", "cells per a",
          (4, 6, 8), (), _dam_break(3)),
     Case("nusselt_film", "max |u − u_exact| / u_surface", "Nusselt film u = (g sinθ/ν)(hy − y²/2)",
@@ -159,7 +178,7 @@ def _order(r) -> str:
     return "round-off" if all(x["error"] < ROUND_OFF for x in r["rows"]) else "n/a"
 
 
-def run_case(case: Case, resolutions, progress=None) -> dict:
+def run_case(case: Case, resolutions, progress=None, quick: bool = True) -> dict:
     case.measure(resolutions[0])  # compile its kernels (untimed)
     rows = []
     for res in resolutions:
@@ -168,8 +187,30 @@ def run_case(case: Case, resolutions, progress=None) -> dict:
         rows.append(dict(res=res, error=float(err), wall_s=time.perf_counter() - t0, **det))
         if progress:
             progress(case, rows[-1])
-    return dict(case=case.name, what=case.what, reference=case.reference, unit=case.unit, physics=case.physics,
-                rows=rows, order=observed_order(rows))
+    out = dict(case=case.name, what=case.what, reference=case.reference, unit=case.unit, physics=case.physics,
+               rows=rows, order=observed_order(rows))
+    if case.peer is not None:
+        out["peers"] = [run_peer(case, quick, progress)]
+    return out
+
+
+def run_peer(case: Case, quick: bool, progress=None) -> dict:
+    """The case's established solver at its own resolutions (timed the same way: its steps' wall
+    time, in a subprocess), or the one line saying why it cannot run here."""
+    name, unavailable, measure, unit, full, short = case.peer
+    why = unavailable()
+    if why:
+        if progress:
+            print(f"  {name}: skipped ({why})", flush=True)
+        return dict(solver=name, unit=unit, skipped=why, rows=[])
+    rows = []
+    for res in (short if quick else full):
+        t0 = time.perf_counter()
+        err, det = measure(res)
+        rows.append(dict(res=res, error=float(err), wall_s=det.get("step_wall_s", time.perf_counter() - t0), **det))
+        if progress:
+            progress(case, rows[-1], name)
+    return dict(solver=name, unit=unit, rows=rows, order=observed_order(rows))
 
 
 def select(names: str | None, quick: bool) -> list[Case]:
@@ -199,9 +240,19 @@ def _plots(out: Path, results: list) -> list:
             continue
         w, e = [x["wall_s"] for x in rows], [x["error"] for x in rows]
         fig, ax = plt.subplots(figsize=(5, 3.6))
-        ax.loglog(w, e, "o-")
+        ax.loglog(w, e, "o-", label="taichi-sheets")
         for x in rows:
             ax.annotate(str(x["res"]), (x["wall_s"], x["error"]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        for peer in r.get("peers", []):
+            pr = [x for x in peer["rows"] if x["error"] > 0]
+            if pr:
+                ax.loglog([x["wall_s"] for x in pr], [x["error"] for x in pr], "s--", label=peer["solver"])
+                for x in pr:
+                    ax.annotate(str(x["res"]), (x["wall_s"], x["error"]), textcoords="offset points", xytext=(4, -10),
+                                fontsize=8)
+                ax.legend(fontsize=7)
+                ax_all.loglog([x["wall_s"] for x in pr], [x["error"] for x in pr], "s--",
+                              label=f"{r['case']}: {peer['solver']}")
         ax.set(xlabel="wall time (s)", ylabel="error", title=f"{r['case']} (order {_order(r)})")
         ax.grid(True, which="both", alpha=0.3)
         fig.tight_layout()
@@ -233,9 +284,23 @@ def _report(results: list, machine: dict, quick: bool, total_s: float) -> str:
     lines.append("")
     for r in results:
         lines += [f"## {r['case']}", "", f"Error: {r['what']}. Reference: {r['reference']}.", "",
-                  f"![{r['case']}]({r['case']}.png)", "", f"| {r['unit']} | error | wall s |", "|---|---|---|"]
-        lines += [f"| {x['res']} | {x['error']:.4g} | {x['wall_s']:.2f} |" for x in r["rows"]]
+                  f"![{r['case']}]({r['case']}.png)", ""]
+        if all("particles" in x for x in r["rows"]):
+            lines += [f"| {r['unit']} | particles | error | wall s |", "|---|---|---|---|"]
+            lines += [f"| {x['res']} | {x['particles']} | {x['error']:.4g} | {x['wall_s']:.2f} |" for x in r["rows"]]
+        else:
+            lines += [f"| {r['unit']} | error | wall s |", "|---|---|---|"]
+            lines += [f"| {x['res']} | {x['error']:.4g} | {x['wall_s']:.2f} |" for x in r["rows"]]
         lines += ["", f"Observed order {_order(r)}.", ""]
+        for peer in r.get("peers", []):
+            if peer.get("skipped"):
+                lines += [f"Side by side: {peer['solver']} not run ({peer['skipped']}).", ""]
+                continue
+            lines += [f"Side by side, the same case with {peer['solver']} (subprocess; wall time of its steps):", "",
+                      f"| {peer['unit']} | particles | error | wall s |", "|---|---|---|---|"]
+            lines += [f"| {x['res']} | {x.get('particles', '')} | {x['error']:.4g} | {x['wall_s']:.2f} |"
+                      for x in peer["rows"]]
+            lines += ["", f"Observed order {_order(peer)}.", ""]
     return "\n".join(lines) + "\n"
 
 
@@ -253,8 +318,9 @@ def main(args) -> None:
         print(f"{case.name}: {case.what} at {', '.join(map(str, case.quick if args.quick else case.full))} "
               f"{case.unit}", flush=True)
         r = run_case(case, case.quick if args.quick else case.full,
-                     lambda c, row: print(f"  {row['res']:>4} {c.unit}: error {row['error']:.4g}  "
-                                          f"({row['wall_s']:.1f} s)", flush=True))
+                     lambda c, row, who=None: print(f"  {(who + ' ') if who else ''}{row['res']:>4} "
+                                                    f"{c.peer[3] if who else c.unit}: error {row['error']:.4g}  "
+                                                    f"({row['wall_s']:.1f} s)", flush=True), quick=bool(args.quick))
         results.append(r)
         print(f"  observed order {_order(r)}", flush=True)
         doc = {"machine": machine, "quick": bool(args.quick), "cases": results}

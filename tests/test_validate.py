@@ -40,3 +40,28 @@ def test_validate_names_bad_input(tmp_path, capsys):
     f.write_text("x")
     assert main(["validate", "--quick", "--cases", "poisson", "--out", str(f)]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_the_dam_break_runs_beside_splishsplash_or_says_why_not():
+    """Issue 13: the peer (SPlisHSPlasH DFSPH, the `peers` extra) runs the same nondimensional dam break in a
+    subprocess; where it cannot (not installed, or its import segfaults) the report says why in one line."""
+    from taichi_sheets import peers, validate
+    case = next(c for c in CASES if c.name == "dam_break_2d")
+    name, unavailable, measure, unit, full, quick = case.peer
+    fake = validate.Case(case.name, case.what, case.reference, case.unit, case.full, case.quick, case.measure,
+                         peer=(name, lambda: "pysplishsplash is not installed", measure, unit, full, quick))
+    skipped = validate.run_peer(fake, quick=True)
+    assert skipped["skipped"] == "pysplishsplash is not installed" and skipped["rows"] == []
+    report = validate._report([dict(case=case.name, what=case.what, reference=case.reference, unit=case.unit,
+                                    physics="core", rows=[dict(res=8, error=0.04, wall_s=1.0)], order=float("nan"),
+                                    peers=[skipped])], {}, True, 1.0)
+    assert f"{name} not run (pysplishsplash is not installed)" in report
+    why = peers.splishsplash_unavailable()
+    if why:
+        pytest.skip(f"SPlisHSPlasH cannot run here: {why}")
+    r = peers.dam_break_splishsplash(20)
+    assert r["particles"] == 741 and len(r["Z"]) == 3
+    assert all(abs(t - T) < 0.02 for t, T in zip(r["T"], (1.0, 2.0, 3.0)))  # its first steps past T = 1, 2, 3
+    from taichi_sheets.validation import front_errors
+    err = max(abs(v) for v in front_errors(r)["err_ref"])
+    assert 0.1 < err < 0.35, err  # measured 0.22 at 20 particles per a (its front lags early), 0.04 at 50
