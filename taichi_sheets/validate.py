@@ -91,6 +91,13 @@ def _peer_sph():
             (20, 30, 50))
 
 
+def _sheet(res):
+    from .validation import free_sheet
+    on, off = free_sheet(res, True, steps=26), free_sheet(res, False, steps=26)
+    return 1.0 - on[25][1], {"coverage": on[25][1], "coverage_without_insertion": off[25][1],
+                             "particles": on[25][2], "particles_start": on[0][2]}
+
+
 def _film(upper):
     def run(n):
         from .validation import nusselt_film
@@ -142,6 +149,9 @@ CASES = [
          "cells per a", (8, 16, 24, 32), (8, 12, 16), _dam_break(2), peer=_peer_sph()),
     Case("dam_break_3d", "as dam_break_2d, a 3D slab 0.5a deep", "the same PySPH front", "cells per a",
          (4, 6, 8), (), _dam_break(3)),
+    Case("sheet_coverage", "1 − coverage of a free stretching sheet at t = 0.26 s (area ×6.4), with insertion",
+         "an unbroken sheet (coverage 1); without insertion it tears to ~0.5 (in the details)", "cells across",
+         (24, 32, 48), (24, 32, 48), _sheet, "sheets"),
     Case("nusselt_film", "max |u − u_exact| / u_surface", "Nusselt film u = (g sinθ/ν)(hy − y²/2)",
          "cells across h", (4, 8, 16), (4, 8, 16), _film(None), "viscosity"),
     Case("layered_film", "max |u − u_exact| / u_surface", "two-layer film (10 and 0.5 Pa·s), ∫ρg sinθ (h − s)/μ ds",

@@ -50,6 +50,41 @@ def front_errors(result: dict) -> dict:
                 z_ref=z_ref.tolist(), z_exp=z_exp.tolist())
 
 
+def free_sheet(res: int = 32, insert: bool = True, correction: bool = True, steps: int = 60, seed: int = 1,
+               L: float = 0.32) -> list:
+    """A free one-particle-thick disc of liquid (radius 0.03 m), no gravity, stretching radially
+    (u = 6 s⁻¹·r: its area grows as (1 + 6t)²) with nothing feeding it, on a res³ grid of a cube L
+    wide, particles d0 = Δx/2 apart. Insertion keeps it whole for a while, but it must rupture well
+    before its rim reaches the walls (t ≈ 0.72 s). α_L = 0.6 keeps the sheet (half a full cell's mass)
+    out of the pressure solve, so it moves ballistically and only insertion and removal act.
+    Returns (t, coverage of the disc inside 0.9 of its 90 % radius, particles) every 0.01 s."""
+    from .config import CorrectionParams, SheetParams, SurfaceTensionParams
+    from .scene import Scene
+    from .solver import Simulation
+    prm = SolverParams(gravity=0.0, alpha_liquid=0.6, sheets=SheetParams(enabled=insert),
+                       correction=CorrectionParams(enabled=correction),
+                       surface_tension=SurfaceTensionParams(enabled="false"))
+    sim = Simulation(Scene("free-sheet", 3, (L, L, L), liquids=[]), prm, res=res, seed=seed)
+    d0 = sim.d0
+    c = np.full(3, 0.5 * L)
+    m = int(math.ceil(0.06 / d0)) + 2
+    ax = (np.arange(m) - (m - 1) / 2) * d0
+    a, b = np.meshgrid(ax, ax, indexing="ij")
+    x = np.stack([a.ravel(), np.zeros(a.size), b.ravel()], 1) + c
+    x = x[np.linalg.norm(x - c, axis=1) < 0.03]
+    v = 6.0 * (x - c)
+    v[:, 1] = 0.0
+    sim.p.add(x, v)
+    out = []
+    for _ in range(steps):
+        sim.step(0.01)
+        d = sim.p.numpy()
+        rr = np.linalg.norm((d["x"] - c)[:, [0, 2]], axis=1)
+        R = np.quantile(rr, 0.9) if len(rr) else 0.0
+        out.append((sim.t, sheet_coverage(d["x"], d0, c, 0.0, 0.9 * R), sim.p.n))
+    return out
+
+
 def sheet_coverage(x: np.ndarray, radius: float, centre, r_in: float, r_out: float, axis: int = 1,
                    spacing: float | None = None, band: tuple | None = None) -> float:
     """Sheet integrity: the fraction of an annulus r_in ≤ r ≤ r_out (m) around `centre` in the plane

@@ -195,7 +195,7 @@ def test_a_new_users_mistakes_exit_2_with_one_line_that_names_them(tmp_path, cap
     _one_line_exit_2(["run", "hydrostatic", *base, "--frames", "1", "--out", str(run)], capsys,
                      "already holds a run of 'hydrostatic' (2 of 2 frames)", "--resume", "--overwrite")
     # --resume with settings that differ from the recorded run: refused, naming each difference
-    err = _one_line_exit_2(["run", "hydrostatic", "--resume", "--out", str(run), "--res", "24", "--seed", "3",
+    _one_line_exit_2(["run", "hydrostatic", "--resume", "--out", str(run), "--res", "24", "--seed", "3",
                             "--set", "cfl=0.5"], capsys, "--res 24 (recorded 16)", "--seed 3 (recorded 0)", "cfl")
     _one_line_exit_2(["run", "dam-break", "--resume", "--out", str(run)], capsys, "scene 'dam-break'")
     # damaged caches: a truncated PLY (render), a truncated checkpoint and a bad stats line (resume)

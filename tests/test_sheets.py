@@ -9,11 +9,10 @@ from taichi_sheets.config import CorrectionParams, SheetParams, SolverParams, Su
 from taichi_sheets.grid import Grid
 from taichi_sheets.neighbors import CellSort
 from taichi_sheets.particles import INSERTED, SURFACE, THIN, Particles
-from taichi_sheets.scene import Scene
 from taichi_sheets.scenes import load_scene
 from taichi_sheets.sheets import Sheets
 from taichi_sheets.solver import Simulation
-from taichi_sheets.validation import sheet_coverage
+from taichi_sheets.validation import free_sheet
 
 # these tests measure the sheet method alone; tension and sheets together: test_surface_tension.py
 NO_TENSION = SurfaceTensionParams(enabled="false")
@@ -248,34 +247,11 @@ def test_skipped_particles_are_interior_and_the_gathered_density_is_eq12():
 
 
 def _free_sheet(insert: bool, correction: bool = True, steps: int = 60):
-    """A free one-layer disc of liquid, no gravity, stretching radially (u = 6 s⁻¹·r, so its area
-    grows as (1 + 6t)²) with nothing feeding it: insertion keeps it whole for a while, but it
-    must rupture, well before its rim reaches the walls (t ≈ 0.72 s). α_L = 0.6 keeps the
-    one-layer sheet (half a full cell's mass) out of the pressure solve, so it moves ballistically
-    and the test sees insertion and removal alone."""
-    L = 0.32
-    sc = Scene("free-sheet", 3, (L, L, L), liquids=[])
-    prm = SolverParams(gravity=0.0, alpha_liquid=0.6, sheets=SheetParams(enabled=insert),
-                       correction=CorrectionParams(enabled=correction), surface_tension=NO_TENSION)
-    sim = Simulation(sc, prm, res=32, seed=1)
-    c = np.full(3, 0.5 * L)
-    x = plane(40, D0, c)
-    r = np.linalg.norm(x - c, axis=1)
-    x = x[r < 6 * D0]
-    v = 6.0 * (x - c)
-    v[:, 1] = 0.0
-    sim.p.add(x, v)
-    out = []
-    for f in range(steps):
-        sim.step(1 / 100.0)
-        d = sim.p.numpy()
-        rr = np.linalg.norm((d["x"] - c)[:, [0, 2]], axis=1)
-        R = np.quantile(rr, 0.9) if len(rr) else 0.0
-        out.append((sim.t, sheet_coverage(d["x"], D0, c, 0.0, 0.9 * R), sim.p.n))
-    return out
+    """validation.free_sheet at res 32 (Δx = DX): a free one-layer disc stretching radially with nothing
+    feeding it (the validate case `sheet_coverage` reads the same function)."""
+    return free_sheet(32, insert, correction, steps)
 
 
-@pytest.mark.slow
 def test_unsupported_sheet_tears_without_insertion_is_held_with_it_and_still_ruptures():
     off = _free_sheet(False, steps=26)
     on = _free_sheet(True, steps=60)
