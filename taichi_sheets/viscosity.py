@@ -558,6 +558,7 @@ class ViscositySolver:
         self.table = None  # per-liquid viscosities (set_viscosity with a list)
         self.active = True
         self.use_box = True  # visit only the unknowns' bounding box (a pour fills a few % of the grid)
+        self.use_span = True  # CG's vector updates only on the flat range that holds the box (same result)
         self.cg = PCG(n, parallel=True)
         # one multigrid hierarchy per component, all in one flat array (kernels compile once)
         self.mg_levels, off = [], 0
@@ -671,9 +672,20 @@ class ViscositySolver:
                                 self.mg_extra)
         arrays = (self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_x, self.mg_b, self.mg_r)
 
+        # the flat range [lo, hi) of face entries f·dim + a that holds the box: CG's vector updates visit only it
+        # (the rope's box spans its planes in full; still 1.6 of 5.6 ms per iteration went to all n faces)
+        rf = self.resf
+        span = (0, 0)
+        if not self.use_span:
+            span = (0, self.n)
+        elif all(h > l for l, h in zip(flo, fhi)):
+            first = flo[0] + rf[0] * (flo[1] + rf[1] * flo[2])
+            last = (fhi[0] - 1) + rf[0] * ((fhi[1] - 1) + rf[1] * (fhi[2] - 1))
+            span = (first * dim, (last + 1) * dim)
+
         def precond(r, r32, z):
             if prm.preconditioner == "jacobi":
-                return jacobi(True, r, self.diag, z, self.n, cg.part)
+                return jacobi(True, r, self.diag, z, self.n, cg.part, span)
             _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
             for lv in self.mg_levels:
                 vcycle(dim, lv, arrays, lambda l, lv=lv: int(np.prod(lv[l][1])) >= 60_000, 2, 0.67, 30)
@@ -686,7 +698,8 @@ class ViscositySolver:
             # stress carrying its weight, ∝ dt), so the last one is a far better guess than 0
             _guess(self._prev, self.diag, dt / self._prev_dt, self.n, self._x0)
             x0 = self._x0
-        iters, res = cg.solve(apply, precond, tol, prm.max_iters, x0=x0)
+        iters, res = cg.solve(apply, precond, tol, prm.max_iters, x0=x0,
+                              span=span if prm.preconditioner == "jacobi" else None)
         if not math.isfinite(res):
             from .errors import SimulationError
             raise SimulationError("viscous solve diverged (residual is not finite). Hint: check "

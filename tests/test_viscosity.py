@@ -194,6 +194,22 @@ def test_the_warm_start_saves_iterations_and_changes_nothing_else():
     assert vw.shape == vc.shape and np.abs(vw - vc).max() <= 1e-3 * np.abs(vc).max()
 
 
+def test_cg_on_the_unknowns_span_is_the_whole_vectors_cg_bit_for_bit():
+    """CG's vector updates visit only the flat range that holds the unknowns' box (a pour fills a few % of
+    the grid); every entry outside it is 0, and the dot products sum the same blocks, so nothing changes."""
+    from taichi_sheets.scene import Nozzle
+    mat = Liquid("honey", 1420.0, 150.0, 0.0)
+    scene = Scene("pour", 2, (0.04, 0.05), emitters=[Nozzle((0.02, 0.045), (0.0, -0.04), 0.005)], material=mat,
+                  frames=24, fps=24)
+    out = []
+    for span in (True, False):
+        sim = Simulation(scene, res=32)
+        sim.viscosity.use_span = span
+        its = [sim.step(1 / 24)["visc_iters"] for _ in range(3)]
+        out.append((its, sim.p.numpy()["v"][: sim.p.n].copy()))
+    assert out[0][0] == out[1][0] and np.array_equal(out[0][1], out[1][1])
+
+
 def test_a_resumed_viscous_run_is_the_same_run():
     """The warm start's last δ travels in the checkpoint: 2 frames, save, 2 more in a new Simulation =
     4 frames in one, bit for bit."""

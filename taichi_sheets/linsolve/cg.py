@@ -16,11 +16,11 @@ BLOCK = 1024
 
 @ti.kernel
 def _start(par: ti.template(), b: ti.types.ndarray(), q: ti.types.ndarray(), r: ti.types.ndarray(),
-           r32: ti.types.ndarray(), n: ti.i32) -> ti.f64:
+           r32: ti.types.ndarray(), lo: ti.i32, hi: ti.i32) -> ti.f64:
     """q ← 0, r ← b (and its f32 copy for a single-precision preconditioner); return max|b|."""
     out = ti.cast(0.0, ti.f64)
     ti.loop_config(serialize=not par)
-    for c in range(n):
+    for c in range(lo, hi):
         q[c] = 0.0
         r[c] = b[c]
         r32[c] = ti.cast(b[c], ti.f32)
@@ -30,11 +30,12 @@ def _start(par: ti.template(), b: ti.types.ndarray(), q: ti.types.ndarray(), r: 
 
 @ti.kernel
 def _start_from(par: ti.template(), b: ti.types.ndarray(), x0: ti.types.ndarray(), Ax0: ti.types.ndarray(),
-                q: ti.types.ndarray(), r: ti.types.ndarray(), r32: ti.types.ndarray(), n: ti.i32) -> ti.f64:
+                q: ti.types.ndarray(), r: ti.types.ndarray(), r32: ti.types.ndarray(), lo: ti.i32,
+                hi: ti.i32) -> ti.f64:
     """q ← x0, r ← b − A x0 (and its f32 copy); return max|r|."""
     out = ti.cast(0.0, ti.f64)
     ti.loop_config(serialize=not par)
-    for c in range(n):
+    for c in range(lo, hi):
         q[c] = x0[c]
         r[c] = b[c] - Ax0[c]
         r32[c] = ti.cast(r[c], ti.f32)
@@ -44,11 +45,11 @@ def _start_from(par: ti.template(), b: ti.types.ndarray(), x0: ti.types.ndarray(
 
 @ti.kernel
 def _step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray(),
-          As: ti.types.ndarray(), r32: ti.types.ndarray(), alpha: ti.f64, n: ti.i32) -> ti.f64:
+          As: ti.types.ndarray(), r32: ti.types.ndarray(), alpha: ti.f64, lo: ti.i32, hi: ti.i32) -> ti.f64:
     """q += α s, r −= α As (and r's f32 copy); return max|r|."""
     out = ti.cast(0.0, ti.f64)
     ti.loop_config(serialize=not par)
-    for c in range(n):
+    for c in range(lo, hi):
         q[c] += alpha * s[c]
         r[c] -= alpha * As[c]
         r32[c] = ti.cast(r[c], ti.f32)
@@ -57,33 +58,39 @@ def _step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: t
 
 
 @ti.kernel
-def _direction(par: ti.template(), s: ti.types.ndarray(), z: ti.types.ndarray(), beta: ti.f64, n: ti.i32):
+def _direction(par: ti.template(), s: ti.types.ndarray(), z: ti.types.ndarray(), beta: ti.f64, lo: ti.i32,
+               hi: ti.i32):
     ti.loop_config(serialize=not par)
-    for c in range(n):
+    for c in range(lo, hi):
         s[c] = z[c] + beta * s[c]
 
 
 @ti.kernel
 def _jacobi(par: ti.template(), r: ti.types.ndarray(), diag: ti.types.ndarray(), z: ti.types.ndarray(),
-            n: ti.i32, part: ti.types.ndarray()) -> ti.f64:
-    """z ← r / diag where diag > 0 (else 0); return r·z."""
-    nb = (n + BLOCK - 1) // BLOCK
+            lo: ti.i32, hi: ti.i32, part: ti.types.ndarray()) -> ti.f64:
+    """z ← r / diag where diag > 0 (else 0) on [lo, hi); return r·z. The blocks are the absolute ones
+    (from lo // BLOCK), so a span that holds every nonzero sums exactly as the whole vector does."""
+    b0 = lo // BLOCK
+    nb = (hi + BLOCK - 1) // BLOCK - b0
     ti.loop_config(serialize=not par)
-    for blk in range(nb):
+    for k in range(nb):
+        blk = b0 + k
         acc = ti.cast(0.0, ti.f64)
-        for c in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+        for c in range(ti.max(lo, blk * BLOCK), ti.min(hi, (blk + 1) * BLOCK)):
             zc = ti.cast(0.0, ti.f64)
             if diag[c] > 0.0:
                 zc = r[c] / ti.cast(diag[c], ti.f64)
             z[c] = zc
             acc += r[c] * zc
-        part[blk] = acc
+        part[k] = acc
     return block_total(part, nb)
 
 
-def jacobi(par: bool, r, diag, z, n: int, part) -> float:
-    """The diagonal preconditioner as a `PCG.solve` callback body: z ← D⁻¹r, returns r·z."""
-    return float(_jacobi(par, r, diag, z, n, part))
+def jacobi(par: bool, r, diag, z, n: int, part, span=None) -> float:
+    """The diagonal preconditioner as a `PCG.solve` callback body: z ← D⁻¹r, returns r·z; `span`
+    (lo, hi): only there (z must be 0 outside it)."""
+    lo, hi = span if span is not None else (0, n)
+    return float(_jacobi(par, r, diag, z, lo, hi, part))
 
 
 class PCG:
@@ -104,29 +111,37 @@ class PCG:
         self.As = ti.ndarray(ti.f64, self.n)   # A s
         self.part = ti.ndarray(ti.f64, self.n // BLOCK + 2)  # block sums of the dot products
         self.r32 = r32 if r32 is not None else ti.ndarray(ti.f32, self.n)
+        self._span = (0, self.n)
 
-    def solve(self, apply, precond, tol_abs: float, max_iters: int, x0=None):
+    def solve(self, apply, precond, tol_abs: float, max_iters: int, x0=None, span=None):
         """Solve A q = b from q = 0 (or from the guess `x0`, an array of n entries) to max|r| ≤ tol_abs;
-        return (iterations, max|r|)."""
-        par, n = self.par, self.n
+        return (iterations, max|r|). `span` (lo, hi): the vector updates visit only [lo, hi), which must
+        hold every unknown (b, x0, A's output and the preconditioner's are 0 outside it; q, r, s, z
+        keep their values there, 0 from the last whole solve): a pour's unknowns fill a few % of the grid."""
+        par = self.par
+        lo, hi = span if span is not None else (0, self.n)
+        if span is not None and self._span != (lo, hi):
+            for v in (self.q, self.r, self.s, self.z):
+                v.fill(0.0)
+        self._span = (lo, hi)
         if x0 is None:
-            rmax = float(_start(par, self.b, self.q, self.r, self.r32, n))
+            rmax = float(_start(par, self.b, self.q, self.r, self.r32, lo, hi))
         else:
             apply(x0, self.As)
-            rmax = float(_start_from(par, self.b, x0, self.As, self.q, self.r, self.r32, n))
+            rmax = float(_start_from(par, self.b, x0, self.As, self.q, self.r, self.r32, lo, hi))
         if rmax <= tol_abs:
             return 0, rmax
         rho = precond(self.r, self.r32, self.z)
-        _direction(par, self.s, self.z, 0.0, n)
+        _direction(par, self.s, self.z, 0.0, lo, hi)
         it = 0
         for it in range(1, max_iters + 1):
             sAs = apply(self.s, self.As)
             if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
                 break  # converged to round-off (or lost positivity): keep the best iterate
-            rmax = float(_step(par, self.q, self.r, self.s, self.As, self.r32, rho / sAs, n))
+            rmax = float(_step(par, self.q, self.r, self.s, self.As, self.r32, rho / sAs, lo, hi))
             if rmax <= tol_abs:
                 break
             rho_new = precond(self.r, self.r32, self.z)
-            _direction(par, self.s, self.z, rho_new / rho, n)
+            _direction(par, self.s, self.z, rho_new / rho, lo, hi)
             rho = rho_new
         return it, rmax
