@@ -91,11 +91,16 @@ def _peer_sph():
             (20, 30, 50))
 
 
-def _sheet(res):
-    from .validation import free_sheet
-    on, off = free_sheet(res, True, steps=26), free_sheet(res, False, steps=26)
-    return 1.0 - on[25][1], {"coverage": on[25][1], "coverage_without_insertion": off[25][1],
-                             "particles": on[25][2], "particles_start": on[0][2]}
+def _sheet(insert):
+    def run(res):
+        from .validation import free_sheet
+        r = free_sheet(res, insert, steps=26)
+        return 1.0 - r[25][1], {"coverage": r[25][1], "particles": r[25][2], "particles_start": r[0][2]}
+    return run
+
+
+# plain FLIP on the same case (no insertion), beside it as a peer: what the sheet method buys
+_PLAIN_FLIP = ("plain FLIP (no insertion)", lambda: None, _sheet(False), "cells across", (24, 32, 48), (24, 32, 48))
 
 
 def _film(upper):
@@ -150,8 +155,8 @@ CASES = [
     Case("dam_break_3d", "as dam_break_2d, a 3D slab 0.5a deep", "the same PySPH front", "cells per a",
          (4, 6, 8), (), _dam_break(3)),
     Case("sheet_coverage", "1 − coverage of a free stretching sheet at t = 0.26 s (area ×6.4), with insertion",
-         "an unbroken sheet (coverage 1); without insertion it tears to ~0.5 (in the details)", "cells across",
-         (24, 32, 48), (24, 32, 48), _sheet, "sheets"),
+         "an unbroken sheet (coverage 1); plain FLIP beside it", "cells across",
+         (24, 32, 48), (24, 32, 48), _sheet(True), "sheets", peer=_PLAIN_FLIP),
     Case("nusselt_film", "max |u − u_exact| / u_surface", "Nusselt film u = (g sinθ/ν)(hy − y²/2)",
          "cells across h", (4, 8, 16), (4, 8, 16), _film(None), "viscosity"),
     Case("layered_film", "max |u − u_exact| / u_surface", "two-layer film (10 and 0.5 Pa·s), ∫ρg sinθ (h − s)/μ ds",
@@ -306,7 +311,7 @@ def _report(results: list, machine: dict, quick: bool, total_s: float) -> str:
             if peer.get("skipped"):
                 lines += [f"Side by side: {peer['solver']} not run ({peer['skipped']}).", ""]
                 continue
-            lines += [f"Side by side, the same case with {peer['solver']} (subprocess; wall time of its steps):", "",
+            lines += [f"Side by side, the same case with {peer['solver']}:", "",
                       f"| {peer['unit']} | particles | error | wall s |", "|---|---|---|---|"]
             lines += [f"| {x['res']} | {x.get('particles', '')} | {x['error']:.4g} | {x['wall_s']:.2f} |"
                       for x in peer["rows"]]
