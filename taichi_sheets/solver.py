@@ -113,6 +113,7 @@ class Simulation:
                                                           mat.viscosity if self.viscosity is not None else 0.0)
         self._dt_by = "cfl"
         self._frame_dt_by = {}  # which limit set each substep of the current frame (stats)
+        self._frame_vc = {}     # substeps per volume-controller state in the current frame (stats)
         self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
         self._held_on = False  # nozzles hold their mouth's faces in the viscous solve while they pour
         self.t = 0.0
@@ -348,7 +349,7 @@ class Simulation:
                if self.bubbles.specs else {}),
             "dt_limit": max(self._frame_dt_by, key=self._frame_dt_by.get) if self._frame_dt_by else "none",
             "dt_limits": dict(self._frame_dt_by),
-            "volume_control": dict(getattr(self, "_frame_vc", {})),  # substeps per controller state
+            "volume_control": dict(self._frame_vc),
             **(self._frame_visc if self.viscous else {}),
         }
 
