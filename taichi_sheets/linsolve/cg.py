@@ -116,8 +116,8 @@ class PCG:
     def solve(self, apply, precond, tol_abs: float, max_iters: int, x0=None, span=None):
         """Solve A q = b from q = 0 (or from the guess `x0`, an array of n entries) to max|r| ≤ tol_abs;
         return (iterations, max|r|). `span` (lo, hi): the vector updates visit only [lo, hi), which must
-        hold every unknown (b, x0, A's output and the preconditioner's are 0 outside it; q, r, s, z
-        keep their values there, 0 from the last whole solve): a pour's unknowns fill a few % of the grid."""
+        hold every unknown (b, x0, A's output and the preconditioner's are 0 outside it; q, r, s, z are
+        zeroed when the span changes and stay 0 outside it): a pour's unknowns fill a few % of the grid."""
         par = self.par
         lo, hi = span if span is not None else (0, self.n)
         if span is not None and self._span != (lo, hi):
