@@ -172,15 +172,21 @@ class Surface:
         return self.field.to_numpy() / self.full
 
     def mesh(self, f: np.ndarray):
-        """Marching cubes at the calibrated iso-level; faces oriented outward; None if empty."""
+        """Marching cubes at the calibrated iso-level: a closed (watertight) mesh wound outward
+        (positive signed volume); None if empty. The field is larger inside, so the faces' normals
+        point down its gradient ("ascent" winds them that way in scikit-image's convention). Nodes
+        lying exactly on the level (a flat pool of lattice particles puts a whole layer there) give
+        zero-area triangles whose edges are shared by 4-6 faces: not a manifold, so other tools
+        see holes; they are dropped (allow_degenerate=False) before the vertices are merged."""
         import trimesh
         from skimage.measure import marching_cubes
         level = self.level
         if not (f.max() > level):
             return None
-        v, faces, _, _ = marching_cubes(f, level=level, spacing=(self.h,) * 3, gradient_direction="descent")
+        v, faces, _, _ = marching_cubes(f, level=level, spacing=(self.h,) * 3, gradient_direction="ascent",
+                                        allow_degenerate=False)
         m = trimesh.Trimesh(v + self.origin, faces, process=True)
-        if m.is_watertight and m.volume < 0:
+        if m.is_winding_consistent and m.volume < 0:
             m.invert()
         return m
 

@@ -38,3 +38,34 @@ def test_one_particle_thick_plane_meshes_without_holes():
     # isotropic kernels of the same size leave holes in it: the anisotropy is doing the job
     _, _, iso = reconstruct(x, DX, (L, L, L), SurfaceParams(anisotropic=False))
     assert iso is None or iso.euler_number != 2 or len(iso.split(only_watertight=False)) != 1
+
+
+def _check_meshes(run, frames):
+    import trimesh
+    for k in frames:
+        path = run / "mesh" / f"{k:04d}.ply"
+        m = trimesh.load(path, process=True)
+        assert m.is_watertight, f"{path} is not closed"
+        assert m.is_winding_consistent and m.volume > 0, f"{path} is wound inward (volume {m.volume})"
+
+
+@pytest.mark.parametrize("scene", ["hydrostatic", "drop", "crown", "sheet", "honey", "blood", "blood-spurt"])
+def test_every_builtin_scenes_meshes_are_closed_and_wound_outward(scene, tmp_path):
+    from taichi_sheets.runner import RunSettings, run
+    res = 24 if scene == "honey" else 16             # honey's 4 mm nozzle is under a cell at 16
+    out = run(RunSettings(scene, out=str(tmp_path / scene), dim=3, res=res, frames=2, render=False,
+                          progress=False))
+    _check_meshes(out, [k for k in (1, 2) if (out / "mesh" / f"{k:04d}.ply").exists()])
+    assert (out / "mesh" / "0002.ply").exists()
+
+
+def test_a_resting_tanks_mesh_is_closed_and_holds_the_tanks_volume(tmp_path):
+    """The flat pool of lattice particles puts a whole layer of field nodes exactly on the level:
+    the case that was inside out and open (edges of 4-6 faces) in `run hydrostatic --dim 3 --res 32`."""
+    import trimesh
+    from taichi_sheets.runner import RunSettings, run
+    out = run(RunSettings("hydrostatic", out=str(tmp_path / "h"), dim=3, res=32, frames=1, fps=24, render=False,
+                          progress=False))
+    _check_meshes(out, [1])
+    m = trimesh.load(out / "mesh" / "0001.ply")
+    assert abs(m.volume - 0.5) < 0.01                 # 1 m × 0.5 m × 1 m of water (the kernels reach past the walls)
