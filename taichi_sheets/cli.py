@@ -53,6 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--video", action="store_true", help="assemble an MP4 (needs the video extra)")
     rd.add_argument("--force", action="store_true", help="re-render images that exist")
     rd.add_argument("--arch", default="cpu")
+    ex = sub.add_parser("export", help="write a run's particles and meshes as one USD stage (the `usd` extra)")
+    ex.add_argument("dir", help="a run folder (scene.json, particles/, mesh/)")
+    ex.add_argument("--format", default="usd", help="usd (one stage: Points + Mesh, a time sample per frame)")
+    ex.add_argument("--out", default="", help="the stage's file (.usd, .usda or .usdc; default DIR/SCENE.usd)")
     b = sub.add_parser("bench", help="benchmarks (JSON under benchmarks/results/ plus a table)")
     b.add_argument("what", choices=("dam-break", "breakdown", "sheets", "render", "compare", "viscosity", "tension"))
     b.add_argument("--quick", action="store_true", help="fewer, coarser resolutions")
@@ -176,6 +180,11 @@ def main(argv=None) -> int:
             print(f"wrote {out}")
         elif args.cmd == "render":
             _render(args)
+        elif args.cmd == "export":
+            from .export import FORMATS, export_usd
+            if args.format not in FORMATS:
+                raise ConfigError(f"--format {args.format!r} is not valid: one of {', '.join(FORMATS)}")
+            print(f"wrote {export_usd(args.dir, args.out or None, lambda fr: _progress_iter(fr, 'export'))}")
         elif args.cmd == "bench":
             from . import bench
             bench.main(args)
