@@ -40,6 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=int, default=270, help="image height in pixels")
     r.add_argument("--spp", type=int, default=2, help="samples per pixel")
     r.add_argument("--preview", action="store_true", help="render particles as shaded spheres (fast)")
+    _camera_args(r, "the domain")
     rd = sub.add_parser("render", help="ray-trace a particle cache to render/NNNN.png (and meshes, turntables, video)")
     rd.add_argument("dir")
     rd.add_argument("--turntable", type=int, default=0, metavar="N", help="N views around one frame (the last)")
@@ -53,6 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--video", action="store_true", help="assemble an MP4 (needs the video extra)")
     rd.add_argument("--force", action="store_true", help="re-render images that exist")
     rd.add_argument("--arch", default="cpu")
+    _camera_args(rd, "the liquid over every frame")
     ex = sub.add_parser("export", help="write a run's particles and meshes as one USD stage (the `usd` extra)")
     ex.add_argument("dir", help="a run folder (scene.json, particles/, mesh/)")
     ex.add_argument("--format", default="usd", help="usd (one stage: Points + Mesh, a time sample per frame)")
@@ -77,6 +79,21 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default="out/validation", help="report folder")
     v.add_argument("--arch", default="cpu")
     return p
+
+
+def _camera_args(p, frames: str) -> None:
+    from .render.camera import VIEWS
+    p.add_argument("--camera", default="three-quarter", metavar="VIEW",
+                   help=f"view preset, one camera for the whole sequence that keeps {frames} in the picture: "
+                   f"{', '.join(VIEWS)}")
+    p.add_argument("--camera-pos", default=None, metavar="X,Y,Z", help="your own camera position (m); with --camera-target")
+    p.add_argument("--camera-target", default=None, metavar="X,Y,Z", help="the point it looks at (m)")
+    p.add_argument("--fov", type=float, default=None, help="vertical field of view, degrees (default 38)")
+
+
+def _view(args):
+    from .render.camera import View
+    return View(args.camera, args.camera_pos, args.camera_target, args.fov)
 
 
 def _list(params: bool) -> None:
@@ -104,7 +121,7 @@ def _render(args) -> None:
     from .pictures import PictureSettings, for_cache, mesh_field, read_frame, read_positions, video
     settings = PictureSettings(args.width, args.height, args.spp, args.preview, args.mesh_format)
     d = Path(args.dir)
-    pics, files = for_cache(d, settings)
+    pics, files = for_cache(d, settings, _view(args))
     backend.init(args.arch)
     fps = float(cache.read_json(d / "scene.json")["run"].get("fps", 24.0))
     if args.turntable:
@@ -123,7 +140,8 @@ def _render(args) -> None:
         import imageio.v3 as iio
         import numpy as np
         for k in _progress_iter(range(args.turntable), "turntable"):
-            iio.imwrite(out / cache.frame_name(k + 1, "png"), pics.image(x, 2 * np.pi * k / args.turntable, field))
+            iio.imwrite(out / cache.frame_name(k + 1, "png"),
+                        pics.image(x, 2 * np.pi * k / args.turntable, field, turntable=True))
         print(f"wrote {args.turntable} views of {pick.name} to {out}")
         if args.video:
             print(f"wrote {video(out, d / 'turntable.mp4', min(args.turntable, 24))}")
@@ -176,7 +194,7 @@ def main(argv=None) -> int:
                                   dim=args.dim, arch=args.arch, sets=split_sets(args.set),
                                   render=not args.no_render, mesh=not args.no_mesh, seed=args.seed,
                                   resume=args.resume, overwrite=args.overwrite, progress=not args.quiet, width=args.width,
-                                  height=args.height, spp=args.spp, preview=args.preview))
+                                  height=args.height, spp=args.spp, preview=args.preview, view=_view(args)))
             print(f"wrote {out}")
         elif args.cmd == "render":
             _render(args)

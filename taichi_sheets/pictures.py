@@ -35,13 +35,23 @@ class Pictures:
     images and meshes."""
 
     def __init__(self, dim: int, dx: float, size, material: str, hints: dict | None, settings: PictureSettings,
-                 walls=()):
-        """`walls`: the (point, normal) of the scene's planar colliders (3D renders draw the first)."""
+                 walls=(), view=None, box=None):
+        """`walls`: the (point, normal) of the scene's planar colliders (3D renders draw the first);
+        `view`: the camera the user asked for (render.camera.View; default the three-quarter preset);
+        `box`: (lo, hi) that every frame's picture keeps in view (default the domain)."""
+        from .render.camera import View
         self.dim, self.dx, self.size = dim, float(dx), np.asarray(size, float)
         self.material, self.hints, self.s = material, hints or {}, settings
         self.walls = [(tuple(p), tuple(n)) for p, n in walls]
+        self.view = view or View()
+        size3 = np.resize(np.append(self.size, 0.0), 3) if dim == 2 else self.size
+        self.box = (np.zeros(3), size3) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
 
-    def image(self, x: np.ndarray, angle: float = 0.0, field=None, bubbles=None) -> np.ndarray:
+    def camera(self, angle: float = 0.0, turntable: bool = False):
+        """The sequence's one camera (turned by `angle` about the vertical for a turntable)."""
+        return self.view.camera(*self.box, self.hints, self.s.width / self.s.height, angle, turntable)
+
+    def image(self, x: np.ndarray, angle: float = 0.0, field=None, bubbles=None, turntable: bool = False) -> np.ndarray:
         """The liquid of particle positions x (or a ready `field`), with `bubbles` (centres, radius m)
         drawn as air inclusions (3D ray-traced images only)."""
         s = self.s
@@ -51,12 +61,11 @@ class Pictures:
             color = PRESETS[self.material].color if self.material in PRESETS else (0.75, 0.88, 1.0)
             if self.dim == 2:
                 return render_particles(x, self.size, color, s.width, None, angle=angle, spacing=0.5 * self.dx)
-            from .render.camera import preset
-            return render_spheres(x, 0.5 * self.dx, preset(self.size, self.hints, angle), self.size, color,
+            return render_spheres(x, 0.5 * self.dx, self.camera(angle, turntable), self.size, color,
                                   s.width, s.height)
-        from .render import optics_for, preset, render_field
+        from .render import optics_for, render_field
         surf, f = field if field is not None else self.field(x)
-        return render_field(f, surf.origin, surf.h, surf.level, self.size, preset(self.size, self.hints, angle),
+        return render_field(f, surf.origin, surf.h, surf.level, self.size, self.camera(angle, turntable),
                             optics_for(self.material), s.width, s.height, s.spp,
                             self.walls[0] if self.walls else None, bubbles)
 
@@ -130,8 +139,31 @@ def read_frame(ply: Path, dim: int):
     return x[~bub], bubbles
 
 
-def for_cache(d: Path, settings: PictureSettings) -> tuple[Pictures, list[Path]]:
-    """The pictures of a cache and its frames: particles/*.ply, or else mesh/*.ply|obj."""
+def liquid_bounds(files, dim: int, pad: float):
+    """(lo, hi) of the liquid over every frame of a cache (particles, or meshes), grown by `pad` (m):
+    the box one fixed camera keeps in view for the whole sequence; None when no frame holds liquid."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for f in files:
+        if f.parent.name == "mesh":
+            import trimesh
+            b = trimesh.load(f, force="mesh").bounds
+            if len(b):
+                lo, hi = np.minimum(lo, b[0]), np.maximum(hi, b[1])
+            continue
+        x = read_positions(f, dim)
+        if len(x):
+            x3 = np.pad(x, ((0, 0), (0, 3 - dim)))
+            lo, hi = np.minimum(lo, x3.min(0) - pad), np.maximum(hi, x3.max(0) + pad)
+    if not np.all(np.isfinite(lo)):
+        return None
+    if dim == 2:
+        lo[2] = hi[2] = 0.0
+    return lo, hi
+
+
+def for_cache(d: Path, settings: PictureSettings, view=None) -> tuple[Pictures, list[Path]]:
+    """The pictures of a cache and its frames: particles/*.ply, or else mesh/*.ply|obj; the camera
+    (`view`, a render.camera.View) frames the liquid's bounds over all the frames."""
     meta_path = d / "scene.json"
     files = sorted((d / "particles").glob("*.ply"))
     if not files:
@@ -143,7 +175,13 @@ def for_cache(d: Path, settings: PictureSettings) -> tuple[Pictures, list[Path]]
     size = np.array(m["grid"]["cells"]) * m["grid"]["dx_m"]
     mat = m.get("scene", {}).get("material", {}).get("name", "water")
     hints = m.get("scene", {}).get("camera", {})
-    return Pictures(dim, m["grid"]["dx_m"], size, mat, hints, settings, walls_of(m.get("scene", {}))), files
+    dx = m["grid"]["dx_m"]
+    box = liquid_bounds(files, dim, 1.5 * dx)   # + the surface kernels' reach (3 d0), but the walls hold the liquid
+    if box is not None:
+        size3 = np.resize(np.append(size, 0.0), 3) if dim == 2 else size
+        box = (np.maximum(box[0], -0.5 * dx), np.minimum(box[1], size3 + 0.5 * dx))
+    return Pictures(dim, m["grid"]["dx_m"], size, mat, hints, settings, walls_of(m.get("scene", {})), view,
+                    box), files
 
 
 def walls_of(scene_desc: dict) -> list:

@@ -38,6 +38,7 @@ class RunSettings:
     resume: bool = False
     overwrite: bool = False
     progress: bool = True
+    view: object = None     # render.camera.View (default: the three-quarter preset framing the domain)
 
     def validate(self):
         if self.frames is not None:
@@ -206,10 +207,12 @@ def run(s: RunSettings) -> Path:
                                         "grid_ohnesorge": sim.tension.grid_ohnesorge if sim.tension else None,
                                         "curvature_smoothing_passes": sim.tension.passes if sim.tension else None}},
     }
-    cache.write_json(meta_path, meta)
     from .pictures import PictureSettings, Pictures, walls_of
     pics = Pictures(scene.dim, sim.dx, sim.grid.size, scene.material.name, scene.camera,
-                    PictureSettings(s.width, s.height, s.spp, s.preview), walls_of(scene.describe()))
+                    PictureSettings(s.width, s.height, s.spp, s.preview), walls_of(scene.describe()), s.view)
+    if scene.dim == 3:
+        meta["pictures"] = {"camera": pics.camera().describe(), "frames": "the domain, every frame"}
+    cache.write_json(meta_path, meta)
     prog = _progress(s.progress, frames, sim.frame)
     radius = np.float32(sim.d0)
     try:

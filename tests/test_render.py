@@ -60,8 +60,8 @@ def _dam_break_frame():
 def test_dam_break_render_matches_stored_baseline():
     import imageio.v3 as iio
     x, dx, size = _dam_break_frame()
-    img, _, _ = render_frame(x, dx, size, "water", None, 0.0, 48, 32, 2)
-    path = DATA / "dam_break_48x32.png"
+    img, _, _ = render_frame(x, dx, size, "water", None, 0.0, 96, 64, 2)
+    path = DATA / "dam_break_96x64.png"
     if os.environ.get("TAICHI_SHEETS_WRITE_BASELINE") == "1":  # a deliberate new baseline: look, then commit
         DATA.mkdir(exist_ok=True)
         iio.imwrite(path, img)
@@ -74,10 +74,10 @@ def test_dam_break_render_matches_stored_baseline():
         return float(np.mean(np.abs(im.astype(float) - base).max(-1) > 12))
     # particles jittered by 0.2 Δx change ~2 % of the pixels; 5 % is the tolerance
     assert changed(img) < 0.05
-    # the tolerance still catches a missing or misplaced liquid
-    shifted, _, _ = render_frame(x + np.array([0.3 * size[0], 0.0, 0.0]), dx, size, "water", None, 0.0, 48, 32, 2)
-    gone, _, _ = render_frame(x[:1], dx, size, "water", None, 0.0, 48, 32, 2)
-    assert changed(shifted) > 0.1 and changed(gone) > 0.1
+    # the tolerance still catches a missing or misplaced liquid (the liquid is ~9 % of this picture)
+    shifted, _, _ = render_frame(x + np.array([0.3 * size[0], 0.0, 0.0]), dx, size, "water", None, 0.0, 96, 64, 2)
+    gone, _, _ = render_frame(x[:1], dx, size, "water", None, 0.0, 96, 64, 2)
+    assert changed(shifted) > 0.07 and changed(gone) > 0.07
 
 
 def test_materials_differ_as_they_should():
@@ -129,3 +129,50 @@ def test_bubbles_show_as_air_inclusions_inside_the_liquid_only():
     assert np.abs(xs - 31.5).max() <= 1.5 * rad_px + 2 and np.abs(ys - 31.5).max() <= 1.5 * rad_px + 2
     away = c[None] + np.array([[0.0, 0.045, 0.0]])                         # above the sphere, in air
     assert np.array_equal(render_field(f, *args, bubbles=(away, r)), plain.astype(np.uint8))
+
+
+def test_one_camera_keeps_every_frame_of_the_crown_in_the_picture(tmp_path):
+    """The run's camera (recorded in scene.json) and `render DIR`'s (fitted to the liquid over all
+    frames) see every vertex of every frame's surface mesh inside the picture, off its border."""
+    import trimesh
+    from taichi_sheets import io as cache
+    from taichi_sheets.pictures import PictureSettings, for_cache
+    from taichi_sheets.render.camera import Camera, View
+    from taichi_sheets.runner import RunSettings, run
+    out = run(RunSettings("crown", out=str(tmp_path / "c"), res=16, render=False, progress=False))
+    meshes = sorted((out / "mesh").glob("*.ply"))
+    assert len(meshes) == 16
+    rec = cache.read_json(out / "scene.json")["pictures"]["camera"]
+    cams = {"run": Camera(np.array(rec["position"]), np.array(rec["target"]), rec["fov_deg"])}
+    for name in ("three-quarter", "front", "top"):
+        pics, _ = for_cache(out, PictureSettings(160, 90), View(name))
+        cams[name] = pics.camera()
+    for name, cam in cams.items():
+        worst = 0.0
+        for f in meshes:
+            u, v, z = cam.project(trimesh.load(f).vertices, 16 / 9)
+            assert np.all(z > 0)
+            worst = max(worst, np.abs(u).max(), np.abs(v).max())
+        assert worst < 0.99, (name, worst)
+        assert worst > 0.6, (name, worst)        # and the liquid fills the picture, not a speck in it
+    # the old default (1.7 × the half-diagonal from the scene's target) let the crown grow out of the picture
+    from taichi_sheets.render.camera import _direction
+    size = np.array(cache.read_json(out / "scene.json")["grid"]["cells"]) * cache.read_json(out / "scene.json")["grid"]["dx_m"]
+    t = np.array([0.5 * size[0], 0.3 * size[1], 0.5 * size[2]])
+    old = Camera(t + 1.7 * 0.5 * np.linalg.norm(size) * _direction(0.0, 28.0), t)
+    u, v, _ = old.project(trimesh.load(meshes[-1]).vertices, 16 / 9)
+    assert max(np.abs(u).max(), np.abs(v).max()) > 1.0
+
+
+def test_camera_options_name_themselves_when_wrong(tmp_path, capsys):
+    from taichi_sheets.cli import main
+    for args, words in ((["--camera", "fish"], "--camera 'fish' is not valid: one of three-quarter"),
+                        (["--camera-pos", "0,0,1"], "--camera-pos and --camera-target go together"),
+                        (["--camera-pos", "0,0,1", "--camera-target", "0,1"], "--camera-target '0,1' is not valid"),
+                        (["--fov", "0"], "--fov 0.0 is out of range: valid range [5, 120] degrees")):
+        assert main(["run", "drop", "--out", str(tmp_path / "o")] + args) == 2
+        assert words in capsys.readouterr().err
+    # an explicit camera is used as given
+    from taichi_sheets.render.camera import View
+    cam = View(position="0.1,0.2,0.3", target="0,0.05,0").camera(np.zeros(3), np.ones(3), {}, 16 / 9)
+    assert np.allclose(cam.position, [0.1, 0.2, 0.3]) and np.allclose(cam.target, [0, 0.05, 0])

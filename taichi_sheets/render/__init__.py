@@ -90,7 +90,7 @@ def render_frame(x: np.ndarray, dx: float, size, material: str = "water", hints:
     object, field) so a caller can also mesh the field."""
     from ..surface import SurfaceParams, reconstruct
     surf, f, _ = reconstruct(np.asarray(x, float), dx, size, surface_params or SurfaceParams(), mesh=False)
-    cam = preset(size, hints, angle)
+    cam = preset(size, hints, angle, width / height)
     img = render_field(f, surf.origin, surf.h, surf.level, size, cam, optics_for(material), width, height, spp)
     return img, surf, f
 
