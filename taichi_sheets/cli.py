@@ -55,6 +55,24 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--force", action="store_true", help="re-render images that exist")
     rd.add_argument("--arch", default="cpu")
     _camera_args(rd, "the liquid over every frame")
+    w = sub.add_parser("wedge", help="run a scene at every combination of parameter values (Ray tasks with the "
+                       "`ray` extra), then a summary table and a contact sheet")
+    w.add_argument("scene", help="builtin scene name or path to a scene .py file")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
+                   help="a parameter and its values (repeat for more axes; any key `run --set` takes)")
+    w.add_argument("--res", default=None, metavar="R1,R2", help="resolutions (cells across the longest side)")
+    w.add_argument("--out", default="", help="wedge folder (default out/wedge-SCENE); one run folder per variant")
+    w.add_argument("--frames", type=int)
+    w.add_argument("--fps", type=float)
+    w.add_argument("--dim", type=int, choices=(2, 3))
+    w.add_argument("--arch", default="cpu")
+    w.add_argument("--no-render", action="store_true", help="write no images (the contact sheet needs them)")
+    w.add_argument("--no-mesh", action="store_true", help="write no surface meshes")
+    w.add_argument("--address", default=None, help="a Ray cluster's address (default: a local Ray runtime)")
+    w.add_argument("--workers", type=int, default=None, help="local Ray: variants at once (default: one per core)")
+    w.add_argument("--width", type=int, default=480)
+    w.add_argument("--height", type=int, default=270)
+    w.add_argument("--spp", type=int, default=2)
     ex = sub.add_parser("export", help="write a run's particles and meshes as one USD stage (the `usd` extra)")
     ex.add_argument("dir", help="a run folder (scene.json, particles/, mesh/)")
     ex.add_argument("--format", default="usd", help="usd (one stage: Points + Mesh, a time sample per frame)")
@@ -89,6 +107,8 @@ def _camera_args(p, frames: str) -> None:
     p.add_argument("--camera-pos", default=None, metavar="X,Y,Z", help="your own camera position (m); with --camera-target")
     p.add_argument("--camera-target", default=None, metavar="X,Y,Z", help="the point it looks at (m)")
     p.add_argument("--fov", type=float, default=None, help="vertical field of view, degrees (default 38)")
+    p.add_argument("--tank", default="auto", help="the domain's side walls: glass, matte (the far walls), none; "
+                   "auto: the scene's choice")
 
 
 def _view(args):
@@ -119,7 +139,7 @@ def _render(args) -> None:
     from . import backend
     from . import io as cache
     from .pictures import PictureSettings, for_cache, mesh_field, read_frame, read_positions, video
-    settings = PictureSettings(args.width, args.height, args.spp, args.preview, args.mesh_format)
+    settings = PictureSettings(args.width, args.height, args.spp, args.preview, args.mesh_format, args.tank)
     d = Path(args.dir)
     pics, files = for_cache(d, settings, _view(args))
     backend.init(args.arch)
@@ -194,10 +214,22 @@ def main(argv=None) -> int:
                                   dim=args.dim, arch=args.arch, sets=split_sets(args.set),
                                   render=not args.no_render, mesh=not args.no_mesh, seed=args.seed,
                                   resume=args.resume, overwrite=args.overwrite, progress=not args.quiet, width=args.width,
-                                  height=args.height, spp=args.spp, preview=args.preview, view=_view(args)))
+                                  height=args.height, spp=args.spp, preview=args.preview, view=_view(args),
+                                  tank=args.tank))
             print(f"wrote {out}")
         elif args.cmd == "render":
             _render(args)
+        elif args.cmd == "wedge":
+            from pathlib import Path
+
+            from .runner import RunSettings
+            from .wedge import wedge
+            base = RunSettings(scene=args.scene, frames=args.frames, fps=args.fps, dim=args.dim, arch=args.arch,
+                               render=not args.no_render, mesh=not args.no_mesh, width=args.width,
+                               height=args.height, spp=args.spp)
+            base.validate()
+            wedge(base, args.set, args.res, args.out or f"out/wedge-{Path(args.scene).stem}", args.address,
+                  args.workers)
         elif args.cmd == "export":
             from .export import FORMATS, export_usd
             if args.format not in FORMATS:

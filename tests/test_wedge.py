@@ -1,0 +1,66 @@
+"""Wedges (`taichi-sheets wedge SCENE --set KEY=V1,V2 --res R1,R2`): every variant its own run,
+a summary and a contact sheet; finished variants skipped, a killed wedge resumes; Ray optional."""
+import importlib.util
+import json
+
+import pytest
+
+from taichi_sheets.cli import main
+from taichi_sheets.runner import RunSettings
+from taichi_sheets.wedge import variants, wedge
+
+BASE = dict(scene="dam-break", dim=2, frames=2, width=64, height=36, spp=1)
+
+
+def test_variants_are_every_combination_with_readable_folder_names():
+    vs = variants(["cfl=1,2", "pressure.tol=1e-5,1e-6"], "16,24")
+    assert len(vs) == 8
+    assert vs[0].name == "res16__cfl=1__pressure.tol=1e-5" and vs[0].res == 16
+    assert {(v.res, v.sets["cfl"], v.sets["pressure.tol"]) for v in vs} == \
+        {(r, c, t) for r in (16, 24) for c in ("1", "2") for t in ("1e-5", "1e-6")}
+
+
+def test_a_wedge_runs_each_variant_skips_finished_ones_and_resumes_a_killed_one(tmp_path):
+    said = []
+    out = tmp_path / "w"
+    # a variant killed after its first frame: its folder holds frame 1 of 2
+    from taichi_sheets.runner import run
+    run(RunSettings(**{**BASE, "frames": 1}, res=16, sets={"cfl": "2"}, out=str(out / "res16__cfl=2"),
+                    progress=False))
+    wedge(RunSettings(**BASE), ["cfl=1,2"], "16", out, use_ray=False, say=said.append)
+    table = json.loads((out / "wedge.json").read_text())["variants"]
+    assert [r["variant"] for r in table] == ["res16__cfl=1", "res16__cfl=2"]
+    assert all(r["frames"] == 2 and r["res"] == 16 for r in table)
+    rec = json.loads((out / "res16__cfl=2" / "scene.json").read_text())["run"]
+    assert rec["sets"] == {"cfl": "2"} and rec["frames"] == 2
+    assert (out / "summary.md").read_text().count("| res16__cfl=") == 2
+    assert (out / "contact.png").exists()
+    said.clear()
+    wedge(RunSettings(**BASE), ["cfl=1,2"], "16", out, use_ray=False, say=said.append)
+    assert sum("is finished, skipped" in s for s in said) == 2
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--set", "cfl=1,,2"], "give comma-separated values"),
+    (["--res", "16,x"], "--res '16,x' is not valid"),
+    (["--set", "cfl=1,2", "--set", "cfl=3"], "is given twice"),
+    (["--set", "cfl=" + ",".join(str(k) for k in range(1, 20)), "--set", "pressure.tol=" + ",".join(["1e-6"] * 20)],
+     "valid range [1, 256]"),
+    (["--frames", "0"], "--frames"),
+])
+def test_wedge_mistakes_exit_2_naming_the_value(args, words, tmp_path, capsys):
+    assert main(["wedge", "dam-break", "--out", str(tmp_path / "w")] + args) == 2
+    assert words in capsys.readouterr().err
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (the `ray` extra)")
+def test_a_two_variant_wedge_runs_as_tasks_on_a_local_ray_runtime(tmp_path):
+    import ray
+    said = []
+    try:
+        wedge(RunSettings(**BASE), ["cfl=1,2"], None, tmp_path / "w", workers=2, say=said.append)
+        assert any("as Ray tasks (local runtime)" in s for s in said)
+        table = json.loads((tmp_path / "w" / "wedge.json").read_text())["variants"]
+        assert sorted(r["variant"] for r in table) == ["cfl=1", "cfl=2"] and all(r["frames"] == 2 for r in table)
+    finally:
+        ray.shutdown()
