@@ -45,4 +45,4 @@ def build(dim: int = 3, diameter: float = 0.0046, height: float = 1.0, width: fl
     return Scene("blood", dim, size, liquids=[LiquidBody(Sphere(c, 0.5 * D), vel)], material=BLOOD,
                  res=120, frames=40, fps=1000.0, description=SUMMARY,
                  params=dict(diameter=diameter, height=height, width=width, depth=depth, impact_speed=v),
-                 camera=dict(target=tuple(0.5 * s if i != 1 else 0.1 * H for i, s in enumerate(size))))
+                 camera=dict())

@@ -54,4 +54,4 @@ def build(dim: int = 3, speed: float = 2.0, pulse_hz: float = 1.2, angle: float 
                  params=dict(speed=speed, pulse_hz=pulse_hz, angle=angle, nozzle=nozzle, distance=distance,
                              weber=BLOOD.density * speed ** 2 * nozzle / BLOOD.surface_tension,
                              reynolds=BLOOD.density * speed * nozzle / BLOOD.viscosity),
-                 camera=dict(target=tuple(0.55 * s if i != 1 else 0.45 * H for i, s in enumerate(size))))
+                 camera=dict())

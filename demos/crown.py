@@ -22,4 +22,4 @@ def build(dim: int = 3, diameter: float = 0.008, film: float = 0.15, speed: floa
                  liquids=[LiquidBody(Box((0.0,) * dim, film_hi)), LiquidBody(Sphere(c, 0.5 * D), v)],
                  res=64, frames=16, fps=1000.0, description=SUMMARY,
                  params=dict(diameter=diameter, film=film, speed=speed, width=width, height=height, gap=gap),
-                 camera=dict(target=tuple(0.5 * s if i != 1 else 0.3 * H for i, s in enumerate(size))))
+                 camera=dict(tank="glass"))   # the film fills a glass dish

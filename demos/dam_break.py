@@ -13,4 +13,4 @@ def build(dim: int = 2, a: float = 0.146, length: float = 4.0, height: float = 2
     return Scene("dam-break", dim, size, liquids=[LiquidBody(Box((0.0,) * dim, hi))], res=64, frames=40,
                  fps=50, description=SUMMARY,
                  params=dict(a=a, length=length, height=height, slab=slab),
-                 camera=dict(target=(0.5 * length * a, 0.5 * a, 0.25 * slab * a)))
+                 camera=dict(tank="glass"))

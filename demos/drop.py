@@ -18,4 +18,4 @@ def build(dim: int = 3, size: float = 0.1, pool_depth: float = 0.3, radius: floa
                  liquids=[LiquidBody(Box((0.0,) * dim, pool_hi)), LiquidBody(Sphere(c, radius * L), v)],
                  res=64, frames=48, fps=48, description=SUMMARY,
                  params=dict(size=size, pool_depth=pool_depth, radius=radius, height=height, speed=speed),
-                 camera=dict(target=(0.5 * L, 0.3 * L, 0.5 * L)))
+                 camera=dict(tank="glass"))

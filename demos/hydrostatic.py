@@ -11,4 +11,4 @@ def build(dim: int = 2, width: float = 1.0, depth: float = 0.5, height: float = 
     lo = (0.0,) * dim
     hi = (width, depth) if dim == 2 else (width, depth, width)
     return Scene("hydrostatic", dim, size, liquids=[LiquidBody(Box(lo, hi))], res=32, frames=48, fps=24,
-                 description=SUMMARY, params=dict(width=width, depth=depth, height=height))
+                 description=SUMMARY, params=dict(width=width, depth=depth, height=height), camera=dict(tank="glass"))

@@ -19,6 +19,7 @@ class PictureSettings:
     spp: int = 4            # jittered samples per pixel
     preview: bool = False   # particles as shaded spheres instead of the ray-traced surface
     mesh_format: str = "ply"
+    tank: str = "auto"      # the domain's side walls: none, matte, glass; auto: the scene's camera hint (or none)
 
     def __post_init__(self):
         if not (8 <= self.width <= 8192) or not (8 <= self.height <= 8192):
@@ -26,6 +27,8 @@ class PictureSettings:
                               "[8, 8192] pixels")
         if not (1 <= self.spp <= 256):
             raise ConfigError(f"--spp {self.spp} is out of range: valid range [1, 256] samples per pixel")
+        if self.tank not in ("auto", "none", "matte", "glass"):
+            raise ConfigError(f"--tank {self.tank!r} is not valid: one of auto, none, matte, glass")
         if self.mesh_format not in ("ply", "obj"):
             raise ConfigError(f"--mesh-format {self.mesh_format!r} is not valid: one of ply, obj")
 
@@ -46,6 +49,7 @@ class Pictures:
         self.view = view or View()
         size3 = np.resize(np.append(self.size, 0.0), 3) if dim == 2 else self.size
         self.box = (np.zeros(3), size3) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
+        self.tank = str(self.hints.get("tank", "none")) if settings.tank == "auto" else settings.tank
 
     def camera(self, angle: float = 0.0, turntable: bool = False):
         """The sequence's one camera (turned by `angle` about the vertical for a turntable)."""
@@ -67,7 +71,7 @@ class Pictures:
         surf, f = field if field is not None else self.field(x)
         return render_field(f, surf.origin, surf.h, surf.level, self.size, self.camera(angle, turntable),
                             optics_for(self.material), s.width, s.height, s.spp,
-                            self.walls[0] if self.walls else None, bubbles)
+                            self.walls[0] if self.walls else None, bubbles, self.tank)
 
     def field(self, x):
         if getattr(self, "_rec", None) is None:

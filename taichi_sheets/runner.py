@@ -39,6 +39,7 @@ class RunSettings:
     overwrite: bool = False
     progress: bool = True
     view: object = None     # render.camera.View (default: the three-quarter preset framing the domain)
+    tank: str = "auto"      # the domain's side walls in pictures: auto (the scene's), none, matte, glass
 
     def validate(self):
         if self.frames is not None:
@@ -209,9 +210,11 @@ def run(s: RunSettings) -> Path:
     }
     from .pictures import PictureSettings, Pictures, walls_of
     pics = Pictures(scene.dim, sim.dx, sim.grid.size, scene.material.name, scene.camera,
-                    PictureSettings(s.width, s.height, s.spp, s.preview), walls_of(scene.describe()), s.view)
+                    PictureSettings(s.width, s.height, s.spp, s.preview, tank=s.tank), walls_of(scene.describe()),
+                    s.view)
     if scene.dim == 3:
-        meta["pictures"] = {"camera": pics.camera().describe(), "frames": "the domain, every frame"}
+        meta["pictures"] = {"camera": pics.camera().describe(), "frames": "the domain, every frame",
+                            "tank": pics.tank}
     cache.write_json(meta_path, meta)
     prog = _progress(s.progress, frames, sim.frame)
     radius = np.float32(sim.d0)

@@ -36,6 +36,7 @@ class SurfaceParams(Validated):
     kr: float = param(4.0, 1.0, 16.0, doc="k_r: largest ratio of principal radii")
     kn: float = param(0.5, 0.1, 1.0, doc="k_n: radius factor for particles with few neighbours")
     n_eps: int = param(25, 1, 200, doc="N_ε: fewer neighbours than this gives the isotropic k_n kernel")
+    mesh_smoothing: int = param(10, 0, 100, doc="Taubin λ|μ smoothing passes on the mesh (0: none)")
 
 
 @ti.func
@@ -188,6 +189,12 @@ class Surface:
         m = trimesh.Trimesh(v + self.origin, faces, process=True)
         if m.is_winding_consistent and m.volume < 0:
             m.invert()
+        if self.prm.mesh_smoothing:
+            # Taubin's λ|μ filter (1995): a shrinking Laplacian step then an expanding one, a low-pass on
+            # the surface that takes out the particle-scale bumps of a calm pool without the shrinkage of
+            # plain Laplacian smoothing, so drops keep their volume and thin sheets their thickness; the
+            # connectivity is untouched (still closed, still wound outward)
+            trimesh.smoothing.filter_taubin(m, lamb=0.5, nu=0.52, iterations=self.prm.mesh_smoothing)
         return m
 
 

@@ -176,3 +176,30 @@ def test_camera_options_name_themselves_when_wrong(tmp_path, capsys):
     from taichi_sheets.render.camera import View
     cam = View(position="0.1,0.2,0.3", target="0,0.05,0").camera(np.zeros(3), np.ones(3), {}, 16 / 9)
     assert np.allclose(cam.position, [0.1, 0.2, 0.3]) and np.allclose(cam.target, [0, 0.05, 0])
+
+
+def test_the_tank_is_drawn_as_asked_and_the_liquid_shows_through_glass():
+    from taichi_sheets.errors import ConfigError
+    from taichi_sheets.render.camera import View
+    h, n = 0.002, 64
+    size = np.full(3, h * (n - 1))
+    c = 0.5 * size * np.array([1.0, 0.5, 1.0])
+    f, origin = sphere_field(0.25 * size[0], c, h, n)
+    cam = View().camera(np.zeros(3), size, {}, 1.0)
+    img = {t: render_field(f, origin, h, 0.5, size, cam, optics_for("blood"), 48, 48, 1, tank=t).astype(int)
+           for t in ("none", "matte", "glass")}
+    empty = {t: render_field(np.zeros_like(f), origin, h, 0.5, size, cam, optics_for("water"), 48, 48, 1,
+                             tank=t).astype(int) for t in ("none", "matte", "glass")}
+    u, v, _ = cam.project(np.array([[0.5 * size[0], 0.95 * size[1], 0.0]]), 1.0)   # the far wall, near its top
+    px, py = int((u[0] + 1) * 24), int((1 - v[0]) * 24)
+    # matte: the far wall hides the sky behind it; none: the sky shows there
+    wall = (slice(py, py + 4), slice(px - 4, px + 4))
+    assert np.abs(empty["matte"][wall] - empty["none"][wall]).mean() > 20
+    # glass: every pixel through it changes a little (tint, reflection), the liquid still shows through
+    changed = np.abs(empty["glass"] - empty["none"]).max(-1)
+    assert 0.2 < np.mean(changed > 2) and np.abs(empty["glass"] - empty["none"]).mean() < 25
+    drop = np.abs(img["glass"] - empty["glass"]).max(-1) > 12
+    u, v, _ = cam.project(c[None], 1.0)
+    assert drop[int((1 - v[0]) * 24), int((u[0] + 1) * 24)] and 0.01 < drop.mean() < 0.5
+    with pytest.raises(ConfigError, match="--tank 'jar' is not valid: one of none, matte, glass"):
+        render_field(f, origin, h, 0.5, size, cam, optics_for("water"), 16, 16, 1, tank="jar")

@@ -8,6 +8,7 @@ from .optics import Optics, optics_for
 from . import tracer
 
 SUN = np.array([0.45, 0.8, 0.35]) / np.linalg.norm([0.45, 0.8, 0.35])
+TANKS = ("none", "matte", "glass")   # how the domain's side walls are drawn (tracer's `tank` 0, 1, 2)
 
 
 _BUFFERS: dict = {}
@@ -46,10 +47,15 @@ def bubble_field(shape, origin, h: float, centres: np.ndarray, radius: float) ->
 
 
 def render_field(field: np.ndarray, origin, h: float, level: float, size, camera: Camera, optics: Optics,
-                 width: int = 640, height: int = 360, spp: int = 4, wall=None, bubbles=None) -> np.ndarray:
+                 width: int = 640, height: int = 360, spp: int = 4, wall=None, bubbles=None, tank: str = "none",
+                 exposure: float = 1.0) -> np.ndarray:
     """RGB uint8 image of the liquid f > level in a field sampled on nodes origin + I·h (m); `wall`: a
     collider's plane (point, normal) drawn inside the domain [0, size]; `bubbles`: (centres (N, 3),
-    radius m) of air bubbles drawn as inclusions inside the liquid."""
+    radius m) of air bubbles drawn as inclusions inside the liquid; `tank`: the domain's side walls
+    drawn as a container (none, matte: the far walls, glass: all four)."""
+    if tank not in TANKS:
+        from ..errors import ConfigError
+        raise ConfigError(f"--tank {tank!r} is not valid: one of {', '.join(TANKS)}")
     if not (8 <= width <= 8192 and 8 <= height <= 8192):
         from ..errors import ConfigError
         raise ConfigError(f"image size {width}×{height} is out of range: valid range [8, 8192] pixels per side")
@@ -80,7 +86,7 @@ def render_field(field: np.ndarray, origin, h: float, level: float, size, camera
                   float(optics.scattering), v3(optics.albedo), float(max(8.0, sum(optics.absorption) / 3 +
                                                                           optics.scattering, 40.0 / max(size))),
                   v3(wall[0] if wall else (0, 0, 0)), v3(wall[1] if wall else (0, 1, 0)), int(wall is not None),
-                  v3(size), bd, int(nb > 0), bub_r, img)
+                  v3(size), bd, int(nb > 0), bub_r, TANKS.index(tank), float(exposure), img)
     return (np.clip(img.to_numpy(), 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
 
 
@@ -95,4 +101,4 @@ def render_frame(x: np.ndarray, dx: float, size, material: str = "water", hints:
     return img, surf, f
 
 
-__all__ = ["Camera", "bubble_field", "preset", "optics_for", "render_field", "render_frame", "SUN"]
+__all__ = ["Camera", "bubble_field", "preset", "optics_for", "render_field", "render_frame", "SUN", "TANKS"]

@@ -3,10 +3,13 @@
 It ray-marches the reconstructed surface field (the liquid is where f > level), refines each
 crossing by bisection, and shades the liquid as a dielectric: Fresnel (Schlick) reflection of the
 environment, refraction in and out (Snell), Beer–Lambert absorption along the path inside, and a
-single-scattering term for murky liquids. The environment is a sky gradient with a sun and a
-ground plane (y = 0) with a subtle checker; the liquid's shadow on the ground is the Beer–Lambert
-transmittance of a ray towards the sun, which is soft where the field is thin. A few jittered
-samples per pixel (deterministic hash, so two renders are identical), Reinhard tonemapping, gamma.
+single-scattering term for murky liquids. The environment is a daylight sky (a zenith-to-horizon
+gradient, a sun disc with its glow) over a matte checkered ground (y = 0) lit by the sun and the sky;
+the liquid's shadow is the Beer–Lambert transmittance of a ray towards the sun, soft where the field is
+thin. The domain's side walls may be drawn as a container (`tank`): matte walls seen from inside only
+(a cutaway: the near walls are left out so the liquid shows) or thin glass (Fresnel reflection of the
+sky, a faint green transmission, darker edges). A few jittered samples per pixel (deterministic
+hash, so two renders are identical), the ACES filmic tone curve (Narkowicz 2015's fit), sRGB gamma.
 """
 import taichi as ti
 
@@ -35,14 +38,40 @@ def _sample(field: ti.template(), p, origin, h, nres):
 
 
 @ti.func
-def _gradient(field: ti.template(), p, origin, h, nres):
-    e = 0.5 * h
+def _node_gradient(field: ti.template(), I, nres):
+    """Central differences at node I (one-sided at the field's border)."""
     g = ti.Vector([0.0, 0.0, 0.0])
     for a in ti.static(range(3)):
-        d = ti.Vector([0.0, 0.0, 0.0])
-        d[a] = e
-        g[a] = (_sample(field, p + d, origin, h, nres) - _sample(field, p - d, origin, h, nres)) / (2.0 * e)
+        i0 = ti.max(I[a] - 1, 0)
+        i1 = ti.min(I[a] + 1, nres[a] - 1)
+        lo = I
+        hi = I
+        lo[a] = i0
+        hi[a] = i1
+        g[a] = (field[hi] - field[lo]) / ti.max(ti.cast(i1 - i0, ti.f32), 1.0)
     return g
+
+
+@ti.func
+def _gradient(field: ti.template(), p, origin, h, nres):
+    """The field's gradient at p, trilinear between the nodes' central differences: normals that vary
+    continuously across cells (the gradient of the trilinear field itself jumps at every cell face,
+    which shaded a smooth wall as stair-step ridges)."""
+    g = (p - origin) / h
+    out = ti.Vector([0.0, 0.0, 0.0])
+    inside = True
+    for a in ti.static(range(3)):
+        if g[a] < 0.0 or g[a] > nres[a] - 1.001:
+            inside = False
+    if inside:
+        base = ti.cast(ti.floor(g), ti.i32)
+        f = g - base
+        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
+            w = 1.0
+            for a in ti.static(range(3)):
+                w *= f[a] if o[a] == 1 else 1.0 - f[a]
+            out += w * _node_gradient(field, base + o, nres)
+    return out / h
 
 
 @ti.func
@@ -104,18 +133,60 @@ def _inside_length(field: ti.template(), o, d, origin, h, nres, level, lo, hi):
 
 @ti.func
 def _sky(d, sun):
+    """Daylight, in linear units where the sunlit ground is about 1."""
     up = ti.max(d[1], 0.0)
-    col = (1.0 - up) * ti.Vector([0.7, 0.8, 0.95]) + up * ti.Vector([0.18, 0.35, 0.8])
+    t = ti.pow(1.0 - up, 3.0)
+    col = (1.0 - t) * ti.Vector([0.22, 0.42, 0.85]) + t * ti.Vector([0.78, 0.86, 0.98])
     s = ti.max(d.dot(sun), 0.0)
-    col += ti.Vector([1.0, 0.95, 0.85]) * (12.0 * ti.pow(s, 800.0) + 0.25 * ti.pow(s, 8.0))
-    return col
+    col += ti.Vector([1.0, 0.93, 0.8]) * (40.0 * ti.cast(s > 0.99985, ti.f32) + 0.6 * ti.pow(s, 60.0) +
+                                          0.15 * ti.pow(s, 6.0))
+    return 1.1 * col
+
+
+@ti.func
+def _wall_hit(o, d, t_max, k: ti.template(), dom_hi):
+    """The ray o + t·d against side wall k (0: x = 0, 1: x = X, 2: z = 0, 3: z = Z), up to the domain's
+    height: (hit, t, outward normal, distance to the wall's nearest edge)."""
+    a = 0 if k < 2 else 2
+    w = 0.0 if k % 2 == 0 else dom_hi[a]
+    n = ti.Vector([0.0, 0.0, 0.0])
+    n[a] = -1.0 if k % 2 == 0 else 1.0
+    hit = False
+    t = 0.0
+    edge = 0.0
+    if ti.abs(d[a]) > 1e-9:
+        t = (w - o[a]) / d[a]
+        if t > 1e-6 and t < t_max:
+            q = o + t * d
+            b = 2 - a
+            if q[1] >= 0.0 and q[1] <= dom_hi[1] and q[b] >= 0.0 and q[b] <= dom_hi[b]:
+                hit = True
+                edge = ti.min(ti.min(q[b], dom_hi[b] - q[b]), dom_hi[1] - q[1])
+    return hit, t, n, edge
+
+
+@ti.func
+def _glass(o, d, t_max, sun, dom_hi, col):
+    """col seen through the thin glass walls that o + t·d crosses before t_max: each transmits
+    (1 − F)·tint and reflects F of the sky; the walls' edges are drawn darker."""
+    out = col
+    for k in ti.static(range(4)):
+        hit, t, n, edge = _wall_hit(o, d, t_max, k, dom_hi)
+        if hit:
+            c = ti.abs(d.dot(n))
+            F = _fresnel(c, 1.5)
+            refl = d - 2.0 * d.dot(n) * n
+            frame = 0.45 if edge < 0.006 * ti.max(dom_hi[0], dom_hi[2]) else 1.0
+            out = frame * ((1.0 - F) * ti.Vector([0.93, 0.97, 0.95]) * out + F * _sky(refl, sun))
+    return out
 
 
 @ti.func
 def _environment(field: ti.template(), o, d, sun, origin, h, nres, level, lo, hi, checker, sig_shadow,
-                 wall_p, wall_n, wall_on, dom_hi):
+                 wall_p, wall_n, wall_on, dom_hi, tank):
     """What a ray leaving the liquid sees: sky, the checkered ground (y = 0) with the liquid's shadow,
-    and a scene's wall (a collider's plane, clipped to the domain [0, dom_hi]) in front of both."""
+    a scene's wall (a collider's plane, clipped to the domain [0, dom_hi]) in front of both, and the
+    container's walls (`tank` 1: matte, seen from inside; 2: glass)."""
     col = _sky(d, sun)
     t_ground = 1e30
     if d[1] < -1e-6:
@@ -125,13 +196,14 @@ def _environment(field: ti.template(), o, d, sun, origin, h, nres, level, lo, hi
             g = o + t * d
             cx = ti.cast(ti.floor(g[0] / checker), ti.i32)
             cz = ti.cast(ti.floor(g[2] / checker), ti.i32)
-            base = 0.36 if (cx + cz) % 2 == 0 else 0.30
+            base = 0.34 if (cx + cz) % 2 == 0 else 0.28   # a grey studio floor
             L = _inside_length(field, g + 1e-4 * sun, sun, origin, h, nres, level, lo, hi)
             shadow = ti.exp(-sig_shadow * L)
-            light = 0.35 + 0.75 * shadow * ti.max(sun[1], 0.0)
-            far = ti.exp(-0.02 * t / checker)   # fade into the horizon
-            ground = base * light * ti.Vector([1.0, 0.97, 0.92])
-            col = far * ground + (1.0 - far) * _sky(ti.Vector([d[0], 0.0, d[2]]).normalized(), sun)
+            light = 0.45 * ti.Vector([0.8, 0.88, 1.0]) + 1.5 * shadow * ti.max(sun[1], 0.0) * ti.Vector(
+                [1.0, 0.95, 0.85])
+            far = ti.exp(-0.012 * t / checker)   # aerial perspective towards the horizon
+            col = far * base * light + (1.0 - far) * _sky(ti.Vector([d[0], 0.02, d[2]]).normalized(), sun)
+    t_end = t_ground
     if wall_on != 0:
         dn = d.dot(wall_n)
         if ti.abs(dn) > 1e-6:
@@ -144,8 +216,24 @@ def _environment(field: ti.template(), o, d, sun, origin, h, nres, level, lo, hi
                     n = wall_n if dn < 0.0 else -wall_n   # the side the ray comes from
                     L = _inside_length(field, q + 1e-4 * sun, sun, origin, h, nres, level, lo, hi)
                     shadow = ti.exp(-sig_shadow * L) if n.dot(sun) > 0.0 else 0.0
-                    light = 0.3 + 0.7 * shadow * ti.max(n.dot(sun), 0.0)
-                    col = 0.62 * light * ti.Vector([0.96, 0.95, 0.92])  # a pale tiled wall
+                    light = 0.4 + 1.2 * shadow * ti.max(n.dot(sun), 0.0)
+                    col = 0.55 * light * ti.Vector([0.96, 0.95, 0.92])  # a pale tiled wall
+                    t_end = t
+    if tank == 1:   # matte: a wall the ray meets from inside the box (its inner face) is opaque
+        t_w = t_end
+        for k in ti.static(range(4)):
+            hit, t, n, edge = _wall_hit(o, d, t_w, k, dom_hi)
+            if hit and d.dot(n) > 0.0:
+                q = o + t * d
+                L = _inside_length(field, q - 1e-4 * n + 1e-4 * sun, sun, origin, h, nres, level, lo, hi)
+                lit = ti.max(-n.dot(sun), 0.0)
+                shadow = ti.exp(-sig_shadow * L)
+                col = 0.5 * (0.45 + 1.3 * shadow * lit) * ti.Vector([0.82, 0.8, 0.76])
+                if edge < 0.006 * ti.max(dom_hi[0], dom_hi[2]):
+                    col *= 0.6
+                t_w = t
+    elif tank == 2:
+        col = _glass(o, d, t_end, sun, dom_hi, col)
     return col
 
 
@@ -174,7 +262,8 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
            lo: vec3, hi: vec3, cam: vec3, fwd: vec3, right: vec3, up: vec3, tan_half: ti.f32, width: ti.i32,
            height: ti.i32, spp: ti.i32, sun: vec3, checker: ti.f32, ior: ti.f32, sigma_a: vec3, sigma_s: ti.f32,
            albedo: vec3, sig_shadow: ti.f32, wall_p: vec3, wall_n: vec3, wall_on: ti.i32, dom_hi: vec3,
-           bub: ti.types.ndarray(), bub_on: ti.i32, bub_r: ti.f32, img: ti.types.ndarray()):
+           bub: ti.types.ndarray(), bub_on: ti.i32, bub_r: ti.f32, tank: ti.i32, exposure: ti.f32,
+           img: ti.types.ndarray()):
     aspect = width / height
     for px, py in ti.ndrange(width, height):
         acc = ti.Vector([0.0, 0.0, 0.0])
@@ -188,7 +277,7 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
             hit, t = _march(field, cam, d, True, origin, h, nres, level, lo, hi)
             if not hit:
                 col = _environment(field, cam, d, sun, origin, h, nres, level, lo, hi, checker, sig_shadow,
-                                   wall_p, wall_n, wall_on, dom_hi)
+                                   wall_p, wall_n, wall_on, dom_hi, tank)
             else:
                 p = cam + t * d
                 n = -_gradient(field, p, origin, h, nres).normalized(1e-12)   # outward
@@ -197,7 +286,7 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
                 F = _fresnel(-n.dot(d), ior)
                 refl = d - 2.0 * d.dot(n) * n
                 col = F * _environment(field, p + 2e-3 * h * n, refl, sun, origin, h, nres, level, lo, hi, checker,
-                                       sig_shadow, wall_p, wall_n, wall_on, dom_hi)
+                                       sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank)
                 ok, dt = _refract(d, n, 1.0 / ior)
                 if ok:
                     q0 = p - 0.5 * h * n
@@ -213,7 +302,7 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
                         ok2, d2 = _refract(dt, n2, ior)
                         out_d = d2 if ok2 else dt - 2.0 * dt.dot(n2) * n2
                     bg = _environment(field, q + 0.5 * h * out_d, out_d, sun, origin, h, nres, level, lo, hi, checker,
-                                      sig_shadow, wall_p, wall_n, wall_on, dom_hi)
+                                      sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank)
                     # an air bubble on the way (index 1 inside the liquid's): it reflects by Fresnel, totally
                     # beyond the critical angle (its rim), and the light through it skips its chord
                     F_b = 0.0
@@ -241,8 +330,11 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
                     scat = (1.0 - ti.exp(-sigma_s * L)) * albedo * (0.35 + 0.65 * ti.max(sun[1], 0.0))
                     T_in = ti.exp(-(sigma_a + sigma_s) * t_in)               # to the bubble
                     col += (1.0 - F) * ((1.0 - F_b) * Tb * bg + F_b * T_in * env_b + scat)
+                if tank == 2:   # the near glass between the camera and the liquid
+                    col = _glass(cam, d, t, sun, dom_hi, col)
             acc += col
-        c = 1.6 * acc / spp                            # exposure
-        c = c / (1.0 + c)                              # Reinhard
+        x = exposure * acc / spp
+        c = (x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14)   # ACES filmic (Narkowicz 2015)
         for k in ti.static(range(3)):
-            img[py, px, k] = ti.pow(ti.min(ti.max(c[k], 0.0), 1.0), 1.0 / 2.2)
+            v = ti.min(ti.max(c[k], 0.0), 1.0)
+            img[py, px, k] = 12.92 * v if v <= 0.0031308 else 1.055 * ti.pow(v, 1.0 / 2.4) - 0.055   # sRGB
