@@ -36,7 +36,7 @@ class SurfaceParams(Validated):
     kr: float = param(4.0, 1.0, 16.0, doc="k_r: largest ratio of principal radii")
     kn: float = param(0.5, 0.1, 1.0, doc="k_n: radius factor for particles with few neighbours")
     n_eps: int = param(25, 1, 200, doc="N_ε: fewer neighbours than this gives the isotropic k_n kernel")
-    mesh_smoothing: int = param(10, 0, 100, doc="Taubin λ|μ smoothing passes on the mesh (0: none)")
+    mesh_smoothing: int = param(30, 0, 200, doc="Taubin λ|μ smoothing passes on the mesh (0: none)")
 
 
 @ti.func

@@ -574,27 +574,22 @@ def manufactured_poisson(n: int, dim: int = 2) -> dict:
                 rel_error=err / float(np.abs(exact[inside]).max()), iters=iters, wall_s=time.perf_counter() - t_start)
 
 
-def surface_noise(mesh, d0: float, size, wall_gap: float = 6.0, samples: int = 1500, seed: int = 0):
-    """How rough a calm pool's top surface is at the particle scale: (RMS of the mean curvature × d0
-    over upward-facing vertices at least `wall_gap`·d0 from the side walls, measured in balls of radius
-    2·d0 (trimesh's discrete mean-curvature measure / the ball's area); the top's height (m) on a
-    regular xz grid of spacing d0, NaN where there is none, for frame-to-frame comparisons). A flat
-    calm pool's answer is 0: what the measure reads is noise."""
-    import trimesh
+def surface_noise(mesh, d0: float, size, wall_gap: float = 6.0):
+    """How rough a calm pool's top surface is at the particle scale: (RMS over the top of the mean
+    curvature H = ½(h_xx + h_zz) of its height h(x, z), sampled from the upward-facing vertices at
+    least `wall_gap`·d0 from the side walls on a grid of spacing d0, × d0; the height map (m), NaN
+    where there is none, for frame-to-frame comparisons). A flat calm pool's answer is 0: what this
+    reads is noise."""
     from scipy.interpolate import griddata
     size = np.asarray(size, float)
     v, n = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
     g = wall_gap * d0
-    top = (n[:, 1] > 0.9) & np.all((v[:, [0, 2]] > g) & (v[:, [0, 2]] < size[[0, 2]] - g), axis=1)
-    # the pool's top, not drops or the far side of a sheet: the highest upward vertices per column region
-    idx = np.nonzero(top)[0]
-    if len(idx) == 0:
-        return float("nan"), np.full((1, 1), np.nan)
-    pick = np.random.default_rng(seed).choice(idx, min(samples, len(idx)), replace=False)
-    r = 2.0 * d0
-    H = trimesh.curvature.discrete_mean_curvature_measure(mesh, v[pick], r) / (np.pi * r * r)
+    top = (n[:, 1] > 0.7) & np.all((v[:, [0, 2]] > g) & (v[:, [0, 2]] < size[[0, 2]] - g), axis=1)
     gx = np.arange(g, size[0] - g, d0)
     gz = np.arange(g, size[2] - g, d0)
     X, Z = np.meshgrid(gx, gz, indexing="ij")
-    height = griddata(v[idx][:, [0, 2]], v[idx][:, 1], (X, Z), method="linear")
-    return float(np.sqrt(np.mean(H ** 2)) * d0), height
+    if top.sum() < 3:
+        return float("nan"), np.full(X.shape, np.nan)
+    height = griddata(v[top][:, [0, 2]], v[top][:, 1], (X, Z), method="linear")
+    H = 0.5 * (height[2:, 1:-1] + height[:-2, 1:-1] + height[1:-1, 2:] + height[1:-1, :-2] - 4 * height[1:-1, 1:-1]) / d0 ** 2
+    return float(np.sqrt(np.nanmean(H ** 2)) * d0), height

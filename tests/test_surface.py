@@ -69,3 +69,37 @@ def test_a_resting_tanks_mesh_is_closed_and_holds_the_tanks_volume(tmp_path):
     _check_meshes(out, [1])
     m = trimesh.load(out / "mesh" / "0001.ply")
     assert abs(m.volume - 0.5) < 0.01                 # 1 m × 0.5 m × 1 m of water (the kernels reach past the walls)
+
+
+def _pool_height_fit(mesh, lam):
+    """(RMS mean curvature × d0 of the pool's top, amplitude of its sin(2πx/λ) part in d0)."""
+    from taichi_sheets.validation import surface_noise
+    k, h = surface_noise(mesh, D0, (L, L, L))
+    gx = np.arange(6 * D0, L - 6 * D0, D0)
+    X = np.repeat(gx[:, None], h.shape[1], 1)
+    ok = np.isfinite(h)
+    M = np.stack([np.sin(2 * np.pi * X[ok] / lam), np.cos(2 * np.pi * X[ok] / lam), np.ones(ok.sum())], 1)
+    c = np.linalg.lstsq(M, h[ok], rcond=None)[0]
+    return k, float(np.hypot(c[0], c[1]) / D0)
+
+
+def test_mesh_smoothing_takes_out_particle_scale_noise_and_keeps_a_real_wave():
+    """A pool whose top layer is uneven as a FLIP surface is (30 % of its particles missing, all jittered
+    by ±0.3 d0) reads rough; a wave 20 d0 long and 2 d0 high is a shape, not noise: its curvature is
+    known (RMS of ½A k² sin = 0.0698/d0) and it must keep its amplitude."""
+    rng = np.random.default_rng(3)
+    g = lattice_points()
+    pool = g[g[:, 1] < 0.1]
+    top = pool[:, 1] > 0.1 - D0
+    noisy = pool[~top | (rng.random(len(pool)) > 0.3)]
+    noisy = noisy + rng.uniform(-0.3, 0.3, noisy.shape) * D0
+    lam, A = 20 * D0, 2 * D0
+    wave = g[g[:, 1] < 0.1 + A * np.sin(2 * np.pi * g[:, 0] / lam)]
+    rough = {}
+    for passes in (0, 30):
+        prm = SurfaceParams(mesh_smoothing=passes)
+        rough[passes] = _pool_height_fit(reconstruct(noisy, DX, (L, L, L), prm)[2], lam)[0]
+        k, amp = _pool_height_fit(reconstruct(wave, DX, (L, L, L), prm)[2], lam)
+        exact = 0.5 * A * (2 * np.pi / lam) ** 2 * D0 / np.sqrt(2)
+        assert abs(k / exact - 1) < 0.15 and abs(amp / 2 - 1) < 0.05, (passes, k, exact, amp)
+    assert rough[30] < 0.7 * rough[0], rough         # measured 0.040 against 0.070

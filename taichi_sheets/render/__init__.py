@@ -48,11 +48,14 @@ def bubble_field(shape, origin, h: float, centres: np.ndarray, radius: float) ->
 
 def render_field(field: np.ndarray, origin, h: float, level: float, size, camera: Camera, optics: Optics,
                  width: int = 640, height: int = 360, spp: int = 4, wall=None, bubbles=None, tank: str = "none",
-                 exposure: float = 1.0) -> np.ndarray:
+                 exposure: float = 1.0, normal_smoothing: float = 1.0) -> np.ndarray:
     """RGB uint8 image of the liquid f > level in a field sampled on nodes origin + I·h (m); `wall`: a
     collider's plane (point, normal) drawn inside the domain [0, size]; `bubbles`: (centres (N, 3),
     radius m) of air bubbles drawn as inclusions inside the liquid; `tank`: the domain's side walls
-    drawn as a container (none, matte: the far walls, glass: all four)."""
+    drawn as a container (none, matte: the far walls, glass: all four); `normal_smoothing`: the
+    shading normals are the gradient of the field under a Gaussian of this many nodes (0: the field's
+    own), which takes the particle-scale crumple out of a calm surface's highlights without moving the
+    surface (thin sheets and drops keep their outline)."""
     if tank not in TANKS:
         from ..errors import ConfigError
         raise ConfigError(f"--tank {tank!r} is not valid: one of {', '.join(TANKS)}")
@@ -69,6 +72,11 @@ def render_field(field: np.ndarray, origin, h: float, level: float, size, camera
         lo = hi = np.asarray(origin, float)
     fd = _buffer(f.shape)
     fd.from_numpy(f)
+    nd = fd
+    if normal_smoothing > 0:
+        from scipy.ndimage import gaussian_filter
+        nd = _buffer(("normals",) + tuple(f.shape))
+        nd.from_numpy(gaussian_filter(f, float(normal_smoothing), mode="nearest"))
     img = _buffer((height, width, 3))
     nb = 0 if bubbles is None else len(np.asarray(bubbles[0]).reshape(-1, 3))
     bub_r = max(float(bubbles[1]), 0.75 * h) if nb else 0.0
@@ -80,7 +88,7 @@ def render_field(field: np.ndarray, origin, h: float, level: float, size, camera
     fwd, right, up = camera.basis()
     v3 = lambda a: ti.Vector([float(c) for c in a])  # noqa: E731
     checker = max(size) / 8.0
-    tracer.render(fd, v3(origin), float(h), ti.Vector(list(f.shape)), float(level), v3(lo), v3(hi),
+    tracer.render(fd, nd, v3(origin), float(h), ti.Vector(list(f.shape)), float(level), v3(lo), v3(hi),
                   v3(camera.position), v3(fwd), v3(right), v3(up), float(np.tan(np.radians(camera.fov_deg) / 2)),
                   width, height, int(spp), v3(SUN), checker, optics.ior, v3(optics.absorption),
                   float(optics.scattering), v3(optics.albedo), float(max(8.0, sum(optics.absorption) / 3 +

@@ -10,6 +10,8 @@ thin. The domain's side walls may be drawn as a container (`tank`): matte walls 
 (a cutaway: the near walls are left out so the liquid shows) or thin glass (Fresnel reflection of the
 sky, a faint green transmission, darker edges). A few jittered samples per pixel (deterministic
 hash, so two renders are identical), the ACES filmic tone curve (Narkowicz 2015's fit), sRGB gamma.
+Shading normals may come from a second, smoother field (`nfield`) than the one that places the surface,
+so that a calm surface shades smoothly while thin sheets and drops keep their shape.
 """
 import taichi as ti
 
@@ -258,7 +260,7 @@ def _fresnel(c, ior):
 
 
 @ti.kernel
-def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.vector(3, ti.i32), level: ti.f32,
+def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.vector(3, ti.i32), level: ti.f32,
            lo: vec3, hi: vec3, cam: vec3, fwd: vec3, right: vec3, up: vec3, tan_half: ti.f32, width: ti.i32,
            height: ti.i32, spp: ti.i32, sun: vec3, checker: ti.f32, ior: ti.f32, sigma_a: vec3, sigma_s: ti.f32,
            albedo: vec3, sig_shadow: ti.f32, wall_p: vec3, wall_n: vec3, wall_on: ti.i32, dom_hi: vec3,
@@ -280,7 +282,7 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
                                    wall_p, wall_n, wall_on, dom_hi, tank)
             else:
                 p = cam + t * d
-                n = -_gradient(field, p, origin, h, nres).normalized(1e-12)   # outward
+                n = -_gradient(nfield, p, origin, h, nres).normalized(1e-12)   # outward (shading normal)
                 if n.dot(d) > 0.0:
                     n = -n
                 F = _fresnel(-n.dot(d), ior)
@@ -295,7 +297,7 @@ def render(field: ti.types.ndarray(), origin: vec3, h: ti.f32, nres: ti.types.ve
                     q = q0 + t2 * dt
                     out_d = dt
                     if hit2:
-                        n2 = _gradient(field, q, origin, h, nres).normalized(1e-12)  # inward → facing the inside
+                        n2 = _gradient(nfield, q, origin, h, nres).normalized(1e-12)  # inward → facing the inside
                         n2 = -n2
                         if n2.dot(dt) > 0.0:
                             n2 = -n2
