@@ -290,9 +290,10 @@ def sheets(out: Path, res_cells: int, frames: int, arch: str, seed: int = 0, sce
     return res
 
 
-def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 4) -> dict:
+def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 16) -> dict:
     """Seconds per frame for surface reconstruction (field), meshing and ray-traced images at
-    640×360 and 1280×720, against particle count (the `drop` scene, 6 frames in)."""
+    640×360 and 1280×720 (`spp` samples per pixel, the scene's glass tank), against particle count
+    (the `drop` scene, 6 frames in)."""
     import taichi as ti
 
     from .render import optics_for, preset, render_field
@@ -300,6 +301,7 @@ def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 4) -> dict:
     from .solver import Simulation
     from .surface import reconstruct
     scene = load_scene("drop", 3)
+    tank = scene.camera.get("tank", "none")
     rows = []
     for k, res in enumerate(levels):
         sim = Simulation(scene, res=res)
@@ -309,7 +311,7 @@ def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 4) -> dict:
         if k == 0:  # compile every kernel once
             s0, f0, _ = reconstruct(x, sim.dx, sim.grid.size)
             render_field(f0, s0.origin, s0.h, s0.level, sim.grid.size, preset(sim.grid.size, scene.camera),
-                         optics_for("water"), 64, 36, 1)
+                         optics_for("water"), 64, 36, 1, tank=tank)
         t0 = time.perf_counter()
         surf, f, _ = reconstruct(x, sim.dx, sim.grid.size, mesh=False)
         ti.sync()
@@ -321,11 +323,12 @@ def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 4) -> dict:
                    faces=0 if m is None else len(m.faces))
         for w, h in ((640, 360), (1280, 720)):
             t0 = time.perf_counter()
-            render_field(f, surf.origin, surf.h, surf.level, sim.grid.size, preset(sim.grid.size, scene.camera),
-                         optics_for("water"), w, h, spp)
+            render_field(f, surf.origin, surf.h, surf.level, sim.grid.size,
+                         preset(sim.grid.size, scene.camera, aspect=w / h), optics_for("water"), w, h, spp, tank=tank)
             row[f"render_{w}x{h}_s"] = time.perf_counter() - t0
         rows.append(row)
-    res = {"benchmark": "surface_and_render", "machine": _machine(arch), "scene": "drop", "spp": spp, "rows": rows}
+    res = {"benchmark": "surface_and_render", "machine": _machine(arch), "scene": "drop", "spp": spp, "tank": tank,
+           "rows": rows}
     print(f"\nSurface + render seconds per frame (drop scene, {spp} samples/pixel, backend {arch})")
     print(f"{'res':>4} {'particles':>9} {'field nodes':>11} {'field s':>8} {'mesh s':>7} {'faces':>8} "
           f"{'640x360 s':>9} {'1280x720 s':>10}")
