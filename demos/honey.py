@@ -51,7 +51,7 @@ def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: fl
                  params=dict(viscosity=viscosity, nozzle=nozzle, flow=flow, fall=fall, width=width,
                              pour_time=pour_time, nozzle_speed=speed, bubble_radius=bubble_radius,
                              entrain=entrain),
-                 camera=dict(),
+                 camera=dict(nozzle=True),
                  # honey's grid-scale capillary waves are overdamped (μ/√(ρσΔx) ≈ 180): the explicit
                  # jump is stable up to μΔx/σ ≈ 0.9 s, far above Brackbill's 1.9 ms (22 substeps a frame)
                  solver={"surface_tension.viscous_cfl": "1"})

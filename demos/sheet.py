@@ -27,4 +27,4 @@ def build(dim: int = 3, jet_diameter: float = 0.004, speed: float = 2.0, plate: 
                  res=64, frames=40, fps=500.0, description=SUMMARY,
                  params=dict(jet_diameter=jet_diameter, speed=speed, plate=plate, width=width, height=height,
                              jet_time=jet_time, plate_top=y_plate),
-                 camera=dict())
+                 camera=dict(nozzle=True))

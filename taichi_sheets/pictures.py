@@ -38,10 +38,11 @@ class Pictures:
     images and meshes."""
 
     def __init__(self, dim: int, dx: float, size, material: str, hints: dict | None, settings: PictureSettings,
-                 walls=(), view=None, box=None):
+                 walls=(), view=None, box=None, props=None):
         """`walls`: the (point, normal) of the scene's planar colliders (3D renders draw the first);
         `view`: the camera the user asked for (render.camera.View; default the three-quarter preset);
-        `box`: (lo, hi) that every frame's picture keeps in view (default the domain)."""
+        `box`: (lo, hi) that every frame's picture keeps in view (default the domain); `props`: the (N, 8)
+        capped cylinders drawn as solids (`props_of`)."""
         from .render.camera import View
         self.dim, self.dx, self.size = dim, float(dx), np.asarray(size, float)
         self.material, self.hints, self.s = material, hints or {}, settings
@@ -50,6 +51,7 @@ class Pictures:
         size3 = np.resize(np.append(self.size, 0.0), 3) if dim == 2 else self.size
         self.box = (np.zeros(3), size3) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
         self.tank = str(self.hints.get("tank", "none")) if settings.tank == "auto" else settings.tank
+        self.props = np.zeros((0, 8)) if props is None else np.asarray(props, float).reshape(-1, 8)
 
     def camera(self, angle: float = 0.0, turntable: bool = False):
         """The sequence's one camera (turned by `angle` about the vertical for a turntable)."""
@@ -71,7 +73,7 @@ class Pictures:
         surf, f = field if field is not None else self.field(x)
         return render_field(f, surf.origin, surf.h, surf.level, self.size, self.camera(angle, turntable),
                             optics_for(self.material), s.width, s.height, s.spp,
-                            self.walls[0] if self.walls else None, bubbles, self.tank)
+                            self.walls[0] if self.walls else None, bubbles, self.tank, props=self.props)
 
     def field(self, x):
         if getattr(self, "_rec", None) is None:
@@ -144,7 +146,7 @@ def read_frame(ply: Path, dim: int):
 
 
 def liquid_bounds(files, dim: int, pad: float):
-    """(lo, hi) of the liquid over every frame of a cache (particles, or meshes), grown by `pad` (m):
+    """(lo, hi) of the liquid over every frame of a cache (particles grown by `pad` (m), or meshes):
     the box one fixed camera keeps in view for the whole sequence; None when no frame holds liquid."""
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for f in files:
@@ -180,12 +182,42 @@ def for_cache(d: Path, settings: PictureSettings, view=None) -> tuple[Pictures, 
     mat = m.get("scene", {}).get("material", {}).get("name", "water")
     hints = m.get("scene", {}).get("camera", {})
     dx = m["grid"]["dx_m"]
-    box = liquid_bounds(files, dim, 1.5 * dx)   # + the surface kernels' reach (3 d0), but the walls hold the liquid
+    # particles: + the reach of an isolated particle's kernel (k_n·r_iso = 1.5 d0), so that the bounds of a cache
+    # of particles and of its meshes agree; but the walls hold the liquid
+    box = liquid_bounds(files, dim, 0.75 * dx)
     if box is not None:
         size3 = np.resize(np.append(size, 0.0), 3) if dim == 2 else size
         box = (np.maximum(box[0], -0.5 * dx), np.minimum(box[1], size3 + 0.5 * dx))
     return Pictures(dim, m["grid"]["dx_m"], size, mat, hints, settings, walls_of(m.get("scene", {})), view,
-                    box), files
+                    box, props_of(m.get("scene", {}), size)), files
+
+
+def props_of(scene_desc: dict, size) -> np.ndarray:
+    """The solids a picture draws besides planes, as (N, 8) capped cylinders (centre, unit axis, radius,
+    half length; m): the scene's cylinder colliders, and its nozzles when the scene's camera hints say
+    `nozzle=True` (a tube 1.3× the mouth's radius, from the mouth back along the jet to the domain's
+    boundary)."""
+    out = []
+    for sd in scene_desc.get("solids", []):
+        shape = sd.get("shape", sd) if isinstance(sd, dict) else {}
+        if shape.get("type") == "Cylinder" and len(shape.get("center", ())) == 3:
+            a = np.zeros(3)
+            a[int(shape.get("axis", 1))] = 1.0
+            out.append([*shape["center"], *a, shape["radius"], shape["half_height"]])
+    if scene_desc.get("camera", {}).get("nozzle"):
+        size = np.asarray(size, float)
+        for e in scene_desc.get("emitters", []):
+            c, v = np.asarray(e["center"], float), np.asarray(e["velocity"], float)
+            if c.size != 3 or np.linalg.norm(v) == 0:
+                continue
+            back = -v / np.linalg.norm(v)
+            # how far the tube runs back before it leaves the domain
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(back > 0, (size - c) / back, np.where(back < 0, -c / back, np.inf))
+            length = float(np.min(t))
+            if np.isfinite(length) and length > 0:
+                out.append([*(c + 0.5 * length * back), *back, 1.3 * e["radius"], 0.5 * length])
+    return np.asarray(out, float).reshape(-1, 8)
 
 
 def walls_of(scene_desc: dict) -> list:

@@ -208,10 +208,11 @@ def run(s: RunSettings) -> Path:
                                         "grid_ohnesorge": sim.tension.grid_ohnesorge if sim.tension else None,
                                         "curvature_smoothing_passes": sim.tension.passes if sim.tension else None}},
     }
-    from .pictures import PictureSettings, Pictures, walls_of
+    from .pictures import PictureSettings, Pictures, props_of, walls_of
+    desc = scene.describe()
     pics = Pictures(scene.dim, sim.dx, sim.grid.size, scene.material.name, scene.camera,
-                    PictureSettings(s.width, s.height, s.spp, s.preview, tank=s.tank), walls_of(scene.describe()),
-                    s.view)
+                    PictureSettings(s.width, s.height, s.spp, s.preview, tank=s.tank), walls_of(desc),
+                    s.view, props=props_of(desc, sim.grid.size))
     if scene.dim == 3:
         meta["pictures"] = {"camera": pics.camera().describe(), "frames": "the domain, every frame",
                             "tank": pics.tank}

@@ -164,7 +164,11 @@ def test_3d_run_writes_meshes_and_images_and_render_makes_turntable_and_video(tm
     shutil.rmtree(out / "particles")
     assert cli.main(["render", str(out), "--force", "--width", "48", "--height", "32", "--spp", "1"]) == 0
     from_meshes = iio.imread(out / "render" / "0002.png").astype(float)
-    assert np.mean(np.abs(from_meshes - from_particles).max(-1) > 24) < 0.15
+    # in 4×4-pixel blocks (the pool fills this picture, and the voxelised mesh shades its crater differently at
+    # pixel scale): 4 % of blocks differ by more than 24; the same picture shifted by 6 pixels: 16 %, empty: 28 %
+    def blocks(im):
+        return im.reshape(8, 4, 12, 4, 3).mean((1, 3))
+    assert np.mean(np.abs(blocks(from_meshes) - blocks(from_particles)).max(-1) > 24) < 0.1
     rc = cli.main(["render", str(out), "--preview", "--force", "--width", "32", "--height", "24"])
     assert rc == 0
     rc, err = _cli(["render", str(out), "--width", "3"], capsys)

@@ -203,3 +203,27 @@ def test_the_tank_is_drawn_as_asked_and_the_liquid_shows_through_glass():
     assert drop[int((1 - v[0]) * 24), int((u[0] + 1) * 24)] and 0.01 < drop.mean() < 0.5
     with pytest.raises(ConfigError, match="--tank 'jar' is not valid: one of none, matte, glass"):
         render_field(f, origin, h, 0.5, size, cam, optics_for("water"), 16, 16, 1, tank="jar")
+
+
+def test_a_scenes_plate_and_nozzle_are_drawn_where_they_are():
+    from taichi_sheets.pictures import props_of
+    from taichi_sheets.render.camera import View
+    size = np.array([0.04, 0.04, 0.04])
+    desc = {"solids": [{"shape": {"type": "Cylinder", "center": [0.02, 0.01, 0.02], "radius": 0.006,
+                                  "half_height": 0.001, "axis": 1}}],
+            "emitters": [{"center": [0.02, 0.03, 0.02], "velocity": [0.0, -1.0, 0.0], "radius": 0.002}],
+            "camera": {"nozzle": True}}
+    props = props_of(desc, size)
+    assert np.allclose(props[0], [0.02, 0.01, 0.02, 0, 1, 0, 0.006, 0.001])
+    assert np.allclose(props[1], [0.02, 0.035, 0.02, 0, 1, 0, 0.0026, 0.005])   # mouth to the domain's top
+    assert len(props_of({**desc, "camera": {}}, size)) == 1                        # nozzles only when asked
+    cam = View().camera(np.zeros(3), size, {}, 1.0)
+    f = np.zeros((21, 21, 21), np.float32)
+    args = (np.zeros(3), 0.002, 0.5, size, cam, optics_for("water"), 48, 48, 1)
+    bare = render_field(f, *args).astype(int)
+    drawn = render_field(f, *args, props=props).astype(int)
+    for c in (props[0, :3] + [0, 0.001, 0], props[1, :3]):
+        u, v, _ = cam.project(c[None], 1.0)
+        px, py = int((u[0] + 1) * 24), int((1 - v[0]) * 24)
+        assert np.abs(drawn[py, px] - bare[py, px]).max() > 20
+    assert np.mean(np.abs(drawn - bare).max(-1) > 20) < 0.2                      # and only there

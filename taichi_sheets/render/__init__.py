@@ -48,14 +48,15 @@ def bubble_field(shape, origin, h: float, centres: np.ndarray, radius: float) ->
 
 def render_field(field: np.ndarray, origin, h: float, level: float, size, camera: Camera, optics: Optics,
                  width: int = 640, height: int = 360, spp: int = 4, wall=None, bubbles=None, tank: str = "none",
-                 exposure: float = 1.0, normal_smoothing: float = 1.0) -> np.ndarray:
+                 exposure: float = 1.0, normal_smoothing: float = 1.0, props=None) -> np.ndarray:
     """RGB uint8 image of the liquid f > level in a field sampled on nodes origin + I·h (m); `wall`: a
     collider's plane (point, normal) drawn inside the domain [0, size]; `bubbles`: (centres (N, 3),
     radius m) of air bubbles drawn as inclusions inside the liquid; `tank`: the domain's side walls
     drawn as a container (none, matte: the far walls, glass: all four); `normal_smoothing`: the
     shading normals are the gradient of the field under a Gaussian of this many nodes (0: the field's
     own), which takes the particle-scale crumple out of a calm surface's highlights without moving the
-    surface (thin sheets and drops keep their outline)."""
+    surface (thin sheets and drops keep their outline); `props`: (N, 8) capped cylinders drawn as matte
+    solids (centre, unit axis, radius, half length; m), a scene's plate and nozzle."""
     if tank not in TANKS:
         from ..errors import ConfigError
         raise ConfigError(f"--tank {tank!r} is not valid: one of {', '.join(TANKS)}")
@@ -88,13 +89,17 @@ def render_field(field: np.ndarray, origin, h: float, level: float, size, camera
     fwd, right, up = camera.basis()
     v3 = lambda a: ti.Vector([float(c) for c in a])  # noqa: E731
     checker = max(size) / 8.0
+    pr = np.zeros((1, 8), np.float32) if props is None or len(props) == 0 else np.asarray(props, np.float32)
+    pd = _buffer(("props",) + pr.shape)
+    pd.from_numpy(pr)
     tracer.render(fd, nd, v3(origin), float(h), ti.Vector(list(f.shape)), float(level), v3(lo), v3(hi),
                   v3(camera.position), v3(fwd), v3(right), v3(up), float(np.tan(np.radians(camera.fov_deg) / 2)),
                   width, height, int(spp), v3(SUN), checker, optics.ior, v3(optics.absorption),
                   float(optics.scattering), v3(optics.albedo), float(max(8.0, sum(optics.absorption) / 3 +
                                                                           optics.scattering, 40.0 / max(size))),
                   v3(wall[0] if wall else (0, 0, 0)), v3(wall[1] if wall else (0, 1, 0)), int(wall is not None),
-                  v3(size), bd, int(nb > 0), bub_r, TANKS.index(tank), float(exposure), img)
+                  v3(size), bd, int(nb > 0), bub_r, TANKS.index(tank), float(exposure), pd,
+                  0 if props is None else len(props), img)
     return (np.clip(img.to_numpy(), 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
 
 

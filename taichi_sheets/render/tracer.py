@@ -10,7 +10,7 @@ thin. The domain's side walls may be drawn as a container (`tank`): matte walls 
 (a cutaway: the near walls are left out so the liquid shows) or thin glass (Fresnel reflection of the
 sky, a faint green transmission, darker edges). A few jittered samples per pixel (deterministic
 hash, so two renders are identical), the ACES filmic tone curve (Narkowicz 2015's fit), sRGB gamma.
-Shading normals may come from a second, smoother field (`nfield`) than the one that places the surface,
+Props (a scene's cylinder colliders, a nozzle) are matte capped cylinders. Shading normals may come from a second, smoother field (`nfield`) than the one that places the surface,
 so that a calm surface shades smoothly while thin sheets and drops keep their shape.
 """
 import taichi as ti
@@ -184,8 +184,69 @@ def _glass(o, d, t_max, sun, dom_hi, col):
 
 
 @ti.func
+def _prop_hit(o, d, props: ti.template(), k, t_max):
+    """The ray o + t·d against prop k, a capped cylinder (centre, unit axis, radius, half length):
+    (hit, t, outward normal)."""
+    c = ti.Vector([props[k, 0], props[k, 1], props[k, 2]])
+    a = ti.Vector([props[k, 3], props[k, 4], props[k, 5]])
+    r, half = props[k, 6], props[k, 7]
+    oc = o - c
+    oa, da = oc.dot(a), d.dot(a)
+    op, dp = oc - oa * a, d - da * a
+    hit = False
+    t_hit = t_max
+    n = ti.Vector([0.0, 1.0, 0.0])
+    A = dp.dot(dp)
+    if A > 1e-12:   # the side
+        B = op.dot(dp)
+        C = op.dot(op) - r * r
+        disc = B * B - A * C
+        if disc >= 0.0:
+            sq = ti.sqrt(disc)
+            for sgn in ti.static((-1.0, 1.0)):
+                t = (-B + sgn * sq) / A
+                if t > 1e-7 and t < t_hit and ti.abs(oa + t * da) <= half:
+                    hit = True
+                    t_hit = t
+                    n = (op + t * dp).normalized(1e-12)
+    if ti.abs(da) > 1e-12:   # the caps
+        for sgn in ti.static((-1.0, 1.0)):
+            t = (sgn * half - oa) / da
+            if t > 1e-7 and t < t_hit and (op + t * dp).norm_sqr() <= r * r:
+                hit = True
+                t_hit = t
+                n = sgn * a
+    return hit, t_hit, n
+
+
+@ti.func
+def _props_nearest(o, d, props: ti.template(), n_props, t_max):
+    """The nearest prop along the ray before t_max: (hit, t, outward normal)."""
+    hit = False
+    t_best = t_max
+    n_best = ti.Vector([0.0, 1.0, 0.0])
+    for k in range(n_props):
+        hk, tk, nk = _prop_hit(o, d, props, k, t_best)
+        if hk:
+            hit = True
+            t_best = tk
+            n_best = nk
+    return hit, t_best, n_best
+
+
+@ti.func
+def _prop_shade(field: ti.template(), q, n, sun, origin, h, nres, level, lo, hi, sig_shadow):
+    """A matte slate-grey prop (plate, nozzle), darker than the floor so that it reads against it, lit by
+    the sun, shadowed by the liquid, and the sky."""
+    L = _inside_length(field, q + 1e-4 * n + 1e-4 * sun, sun, origin, h, nres, level, lo, hi)
+    shadow = ti.exp(-sig_shadow * L) if n.dot(sun) > 0.0 else 0.0
+    light = 0.45 * (0.6 + 0.4 * ti.max(n[1], 0.0)) + 1.4 * shadow * ti.max(n.dot(sun), 0.0)
+    return 0.2 * light * ti.Vector([0.85, 0.9, 1.0])
+
+
+@ti.func
 def _environment(field: ti.template(), o, d, sun, origin, h, nres, level, lo, hi, checker, sig_shadow,
-                 wall_p, wall_n, wall_on, dom_hi, tank):
+                 wall_p, wall_n, wall_on, dom_hi, tank, props: ti.template(), n_props):
     """What a ray leaving the liquid sees: sky, the checkered ground (y = 0) with the liquid's shadow,
     a scene's wall (a collider's plane, clipped to the domain [0, dom_hi]) in front of both, and the
     container's walls (`tank` 1: matte, seen from inside; 2: glass)."""
@@ -221,6 +282,10 @@ def _environment(field: ti.template(), o, d, sun, origin, h, nres, level, lo, hi
                     light = 0.4 + 1.2 * shadow * ti.max(n.dot(sun), 0.0)
                     col = 0.55 * light * ti.Vector([0.96, 0.95, 0.92])  # a pale tiled wall
                     t_end = t
+    hp, tp, npr = _props_nearest(o, d, props, n_props, t_end)
+    if hp:
+        col = _prop_shade(field, o + tp * d, npr, sun, origin, h, nres, level, lo, hi, sig_shadow)
+        t_end = tp
     if tank == 1:   # matte: a wall the ray meets from inside the box (its inner face) is opaque
         t_w = t_end
         for k in ti.static(range(4)):
@@ -265,7 +330,7 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
            height: ti.i32, spp: ti.i32, sun: vec3, checker: ti.f32, ior: ti.f32, sigma_a: vec3, sigma_s: ti.f32,
            albedo: vec3, sig_shadow: ti.f32, wall_p: vec3, wall_n: vec3, wall_on: ti.i32, dom_hi: vec3,
            bub: ti.types.ndarray(), bub_on: ti.i32, bub_r: ti.f32, tank: ti.i32, exposure: ti.f32,
-           img: ti.types.ndarray()):
+           props: ti.types.ndarray(), n_props: ti.i32, img: ti.types.ndarray()):
     aspect = width / height
     for px, py in ti.ndrange(width, height):
         acc = ti.Vector([0.0, 0.0, 0.0])
@@ -279,7 +344,7 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
             hit, t = _march(field, cam, d, True, origin, h, nres, level, lo, hi)
             if not hit:
                 col = _environment(field, cam, d, sun, origin, h, nres, level, lo, hi, checker, sig_shadow,
-                                   wall_p, wall_n, wall_on, dom_hi, tank)
+                                   wall_p, wall_n, wall_on, dom_hi, tank, props, n_props)
             else:
                 p = cam + t * d
                 n = -_gradient(nfield, p, origin, h, nres).normalized(1e-12)   # outward (shading normal)
@@ -288,7 +353,7 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
                 F = _fresnel(-n.dot(d), ior)
                 refl = d - 2.0 * d.dot(n) * n
                 col = F * _environment(field, p + 2e-3 * h * n, refl, sun, origin, h, nres, level, lo, hi, checker,
-                                       sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank)
+                                       sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank, props, n_props)
                 ok, dt = _refract(d, n, 1.0 / ior)
                 if ok:
                     q0 = p - 0.5 * h * n
@@ -304,7 +369,7 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
                         ok2, d2 = _refract(dt, n2, ior)
                         out_d = d2 if ok2 else dt - 2.0 * dt.dot(n2) * n2
                     bg = _environment(field, q + 0.5 * h * out_d, out_d, sun, origin, h, nres, level, lo, hi, checker,
-                                      sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank)
+                                      sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank, props, n_props)
                     # an air bubble on the way (index 1 inside the liquid's): it reflects by Fresnel, totally
                     # beyond the critical angle (its rim), and the light through it skips its chord
                     F_b = 0.0
@@ -332,6 +397,9 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
                     scat = (1.0 - ti.exp(-sigma_s * L)) * albedo * (0.35 + 0.65 * ti.max(sun[1], 0.0))
                     T_in = ti.exp(-(sigma_a + sigma_s) * t_in)               # to the bubble
                     col += (1.0 - F) * ((1.0 - F_b) * Tb * bg + F_b * T_in * env_b + scat)
+                hp, tp, npr = _props_nearest(cam, d, props, n_props, t)
+                if hp:   # a prop in front of the liquid hides it
+                    col = _prop_shade(field, cam + tp * d, npr, sun, origin, h, nres, level, lo, hi, sig_shadow)
                 if tank == 2:   # the near glass between the camera and the liquid
                     col = _glass(cam, d, t, sun, dom_hi, col)
             acc += col
