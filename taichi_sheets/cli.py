@@ -54,6 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--video", action="store_true", help="assemble an MP4 (needs the video extra)")
     rd.add_argument("--force", action="store_true", help="re-render images that exist")
     rd.add_argument("--arch", default="cpu")
+    rd.add_argument("--workers", type=int, default=None, help="render N frames at once as Ray tasks (the `ray` extra)")
+    rd.add_argument("--address", default=None, help="with --workers: a Ray cluster's address (default: local)")
     _camera_args(rd, "the liquid over every frame")
     w = sub.add_parser("wedge", help="run a scene at every combination of parameter values (Ray tasks with the "
                        "`ray` extra), then a summary table and a contact sheet")
@@ -138,7 +140,7 @@ def _render(args) -> None:
 
     from . import backend
     from . import io as cache
-    from .pictures import PictureSettings, for_cache, mesh_field, read_frame, read_positions, video
+    from .pictures import PictureSettings, for_cache, mesh_field, read_positions, video
     settings = PictureSettings(args.width, args.height, args.spp, args.preview, args.mesh_format, args.tank)
     d = Path(args.dir)
     pics, files = for_cache(d, settings, _view(args))
@@ -166,20 +168,29 @@ def _render(args) -> None:
         if args.video:
             print(f"wrote {video(out, d / 'turntable.mp4', min(args.turntable, 24))}")
         return
-    done = 0
-    for f in _progress_iter(files, "render"):
-        frame = int(f.stem)
-        png = d / "render" / cache.frame_name(frame, "png")
-        if png.exists() and not args.force and not args.mesh:
-            continue  # a finished image is kept: re-running continues where it stopped
-        if f.parent.name == "mesh":  # a cache of meshes only: render them
-            import imageio.v3 as iio
-            png.parent.mkdir(exist_ok=True)
-            iio.imwrite(png, pics.image(None, 0.0, mesh_field(f, pics.dx, pics.size)))
-        else:
-            x, bubbles = read_frame(f, pics.dim)
-            pics.frame(x, d, frame, render=True, mesh=args.mesh, bubbles=bubbles)
-        done += 1
+    if args.workers is not None and not (1 <= args.workers <= 1024):
+        raise ConfigError(f"--workers {args.workers} is out of range: valid range [1, 1024]")
+    ray = None
+    if args.workers and args.workers > 1:
+        try:
+            import ray
+        except ImportError:
+            print('render: --workers needs Ray (pip install "taichi-sheets[ray]"): rendering here, one frame after '
+                  'another', file=sys.stderr)
+    if ray is not None:
+        from .pictures import render_chunk
+        if not ray.is_initialized():
+            kw = dict(address=args.address) if args.address else dict(num_cpus=args.workers)
+            ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
+        names = [f.name for f in files]
+        task = ray.remote(num_cpus=1)(render_chunk)
+        chunks = [names[k::args.workers] for k in range(args.workers) if names[k::args.workers]]
+        refs = [task.remote(str(d.resolve()), settings, pics.view, pics.box, args.arch, c, args.force, args.mesh)
+                for c in chunks]
+        done = sum(ray.get(refs))
+    else:
+        from .pictures import render_frames
+        done = render_frames(d, pics, files, args.force, args.mesh, lambda fs: _progress_iter(fs, "render"))
     print(f"rendered {done} frames to {d / 'render'}" + (f", meshes to {d / 'mesh'}" if args.mesh else ""))
     if args.video:
         print(f"wrote {video(d / 'render', d / 'render.mp4', fps)}")

@@ -167,9 +167,9 @@ def liquid_bounds(files, dim: int, pad: float):
     return lo, hi
 
 
-def for_cache(d: Path, settings: PictureSettings, view=None) -> tuple[Pictures, list[Path]]:
+def for_cache(d: Path, settings: PictureSettings, view=None, box=None) -> tuple[Pictures, list[Path]]:
     """The pictures of a cache and its frames: particles/*.ply, or else mesh/*.ply|obj; the camera
-    (`view`, a render.camera.View) frames the liquid's bounds over all the frames."""
+    (`view`, a render.camera.View) frames `box` (lo, hi), by default the liquid's bounds over all frames."""
     meta_path = d / "scene.json"
     files = sorted((d / "particles").glob("*.ply"))
     if not files:
@@ -184,12 +184,46 @@ def for_cache(d: Path, settings: PictureSettings, view=None) -> tuple[Pictures, 
     dx = m["grid"]["dx_m"]
     # particles: + the reach of an isolated particle's kernel (k_n·r_iso = 1.5 d0), so that the bounds of a cache
     # of particles and of its meshes agree; but the walls hold the liquid
-    box = liquid_bounds(files, dim, 0.75 * dx)
+    if box is None:
+        box = liquid_bounds(files, dim, 0.75 * dx)
     if box is not None:
         size3 = np.resize(np.append(size, 0.0), 3) if dim == 2 else size
         box = (np.maximum(box[0], -0.5 * dx), np.minimum(box[1], size3 + 0.5 * dx))
     return Pictures(dim, m["grid"]["dx_m"], size, mat, hints, settings, walls_of(m.get("scene", {})), view,
                     box, props_of(m.get("scene", {}), size)), files
+
+
+def render_frames(d: Path, pics: Pictures, files, force: bool = False, mesh: bool = False, progress=None) -> int:
+    """render/NNNN.png (and mesh/NNNN.ply with `mesh`) for the cache frames `files`; a finished image is
+    kept unless `force` (re-running continues where it stopped). Returns how many were made."""
+    done = 0
+    for f in (progress(files) if progress else files):
+        frame = int(f.stem)
+        png = d / "render" / cache.frame_name(frame, "png")
+        if png.exists() and not force and not mesh:
+            continue
+        if f.parent.name == "mesh":  # a cache of meshes only: render them
+            import imageio.v3 as iio
+            png.parent.mkdir(exist_ok=True)
+            tmp = png.with_name(png.stem + ".tmp.png")
+            iio.imwrite(tmp, pics.image(None, 0.0, mesh_field(f, pics.dx, pics.size)))
+            tmp.replace(png)
+        else:
+            x, bubbles = read_frame(f, pics.dim)
+            pics.frame(x, d, frame, render=True, mesh=mesh, bubbles=bubbles)
+        done += 1
+    return done
+
+
+def render_chunk(d: str, settings: PictureSettings, view, box, arch: str, names: list, force: bool,
+                 mesh: bool) -> int:
+    """One worker's share of `render DIR --workers N` (a Ray task): the frames named `names`, with the
+    camera the driver fitted (`box`), so every worker frames the sequence alike."""
+    from . import backend
+    backend.init(arch, quiet=True)
+    pics, files = for_cache(Path(d), settings, view, box)
+    pick = set(names)
+    return render_frames(Path(d), pics, [f for f in files if f.name in pick], force, mesh)
 
 
 def props_of(scene_desc: dict, size) -> np.ndarray:

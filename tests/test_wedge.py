@@ -64,3 +64,22 @@ def test_a_two_variant_wedge_runs_as_tasks_on_a_local_ray_runtime(tmp_path):
         assert sorted(r["variant"] for r in table) == ["cfl=1", "cfl=2"] and all(r["frames"] == 2 for r in table)
     finally:
         ray.shutdown()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (the `ray` extra)")
+def test_render_with_workers_makes_the_same_images_as_one_process(tmp_path):
+    import imageio.v3 as iio
+    import numpy as np
+    import ray
+    from taichi_sheets.runner import run
+    out = run(RunSettings("drop", dim=3, res=12, frames=3, fps=48, render=False, mesh=False, out=str(tmp_path / "d"),
+                          progress=False))
+    pic = ["--width", "48", "--height", "27", "--spp", "1"]
+    try:
+        assert main(["render", str(out), "--workers", "2"] + pic) == 0
+        par = [iio.imread(out / "render" / f"{k:04d}.png") for k in (1, 2, 3)]
+    finally:
+        ray.shutdown()
+    assert main(["render", str(out), "--force"] + pic) == 0
+    one = [iio.imread(out / "render" / f"{k:04d}.png") for k in (1, 2, 3)]
+    assert all(np.array_equal(a, b) for a, b in zip(par, one))
