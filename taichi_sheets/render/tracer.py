@@ -21,21 +21,33 @@ vec3 = ti.types.vector(3, ti.f32)
 
 
 @ti.func
-def _sample(field: ti.template(), p, origin, h, nres):
+def _cell(p, origin, h, nres):
+    """The field cell holding p: (inside the field, its lowest node, p's fractions within it)."""
     g = (p - origin) / h
-    val = 0.0
     inside = True
     for a in ti.static(range(3)):
         if g[a] < 0.0 or g[a] > nres[a] - 1.001:
             inside = False
+    base = ti.cast(ti.floor(g), ti.i32)
+    return inside, base, g - base
+
+
+@ti.func
+def _weight(f, o: ti.template()):
+    """Trilinear weight of corner o of a cell at fractions f."""
+    w = 1.0
+    for a in ti.static(range(3)):
+        w *= f[a] if o[a] == 1 else 1.0 - f[a]
+    return w
+
+
+@ti.func
+def _sample(field: ti.template(), p, origin, h, nres):
+    val = 0.0
+    inside, base, f = _cell(p, origin, h, nres)
     if inside:
-        base = ti.cast(ti.floor(g), ti.i32)
-        f = g - base
         for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
-            w = 1.0
-            for a in ti.static(range(3)):
-                w *= f[a] if o[a] == 1 else 1.0 - f[a]
-            val += w * field[base + o]
+            val += _weight(f, o) * field[base + o]
     return val
 
 
@@ -59,20 +71,11 @@ def _gradient(field: ti.template(), p, origin, h, nres):
     """The field's gradient at p, trilinear between the nodes' central differences: normals that vary
     continuously across cells (the gradient of the trilinear field itself jumps at every cell face,
     which shaded a smooth wall as stair-step ridges)."""
-    g = (p - origin) / h
     out = ti.Vector([0.0, 0.0, 0.0])
-    inside = True
-    for a in ti.static(range(3)):
-        if g[a] < 0.0 or g[a] > nres[a] - 1.001:
-            inside = False
+    inside, base, f = _cell(p, origin, h, nres)
     if inside:
-        base = ti.cast(ti.floor(g), ti.i32)
-        f = g - base
         for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
-            w = 1.0
-            for a in ti.static(range(3)):
-                w *= f[a] if o[a] == 1 else 1.0 - f[a]
-            out += w * _node_gradient(field, base + o, nres)
+            out += _weight(f, o) * _node_gradient(field, base + o, nres)
     return out / h
 
 
