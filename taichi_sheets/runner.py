@@ -42,6 +42,8 @@ class RunSettings:
     tank: str = "auto"      # the domain's side walls in pictures: auto (the scene's), none, matte, glass
 
     def validate(self):
+        if self.tank not in ("auto", "none", "matte", "glass"):
+            raise ConfigError(f"--tank {self.tank!r} is not valid: one of auto, none, matte, glass")
         if self.frames is not None:
             check_value("--frames", self.frames, dict(lo=1, hi=1_000_000))
         if self.fps is not None:

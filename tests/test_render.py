@@ -169,7 +169,8 @@ def test_camera_options_name_themselves_when_wrong(tmp_path, capsys):
     for args, words in ((["--camera", "fish"], "--camera 'fish' is not valid: one of three-quarter"),
                         (["--camera-pos", "0,0,1"], "--camera-pos and --camera-target go together"),
                         (["--camera-pos", "0,0,1", "--camera-target", "0,1"], "--camera-target '0,1' is not valid"),
-                        (["--fov", "0"], "--fov 0.0 is out of range: valid range [5, 120] degrees")):
+                        (["--fov", "0"], "--fov 0.0 is out of range: valid range [5, 120] degrees"),
+                        (["--tank", "jar"], "--tank 'jar' is not valid: one of auto, none, matte, glass")):
         assert main(["run", "drop", "--out", str(tmp_path / "o")] + args) == 2
         assert words in capsys.readouterr().err
     # an explicit camera is used as given
