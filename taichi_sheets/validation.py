@@ -576,20 +576,26 @@ def manufactured_poisson(n: int, dim: int = 2) -> dict:
 
 def surface_noise(mesh, d0: float, size, wall_gap: float = 6.0):
     """How rough a calm pool's top surface is at the particle scale: (RMS over the top of the mean
-    curvature H = ½(h_xx + h_zz) of its height h(x, z), sampled from the upward-facing vertices at
-    least `wall_gap`·d0 from the side walls on a grid of spacing d0, × d0; the height map (m), NaN
-    where there is none, for frame-to-frame comparisons). A flat calm pool's answer is 0: what this
-    reads is noise."""
+    curvature H = ½(h_xx + h_zz) of its height h(x, z), × d0; the height map (m), NaN where it has none,
+    for frame-to-frame comparisons). h is the upper envelope of the mesh: in each d0 × d0 column at least
+    `wall_gap`·d0 from the side walls, the highest vertex, linearly interpolated from the surface's
+    vertices (so drops below the top and the undersides of overhangs do not count). A flat calm pool's
+    answer is 0: what this reads is noise (or waves at the particle scale)."""
     from scipy.interpolate import griddata
     size = np.asarray(size, float)
-    v, n = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
+    v = np.asarray(mesh.vertices)
     g = wall_gap * d0
-    top = (n[:, 1] > 0.7) & np.all((v[:, [0, 2]] > g) & (v[:, [0, 2]] < size[[0, 2]] - g), axis=1)
     gx = np.arange(g, size[0] - g, d0)
     gz = np.arange(g, size[2] - g, d0)
     X, Z = np.meshgrid(gx, gz, indexing="ij")
-    if top.sum() < 3:
+    ij = np.floor((v[:, [0, 2]] - g) / d0 + 0.5).astype(int)
+    ok = (ij[:, 0] >= 0) & (ij[:, 0] < len(gx)) & (ij[:, 1] >= 0) & (ij[:, 1] < len(gz))
+    if ok.sum() < 3:
         return float("nan"), np.full(X.shape, np.nan)
+    key = ij[ok, 0] * len(gz) + ij[ok, 1]
+    order = np.lexsort((-v[ok, 1], key))          # per column, the highest vertex first
+    first = np.r_[True, key[order][1:] != key[order][:-1]]
+    top = np.nonzero(ok)[0][order[first]]
     height = griddata(v[top][:, [0, 2]], v[top][:, 1], (X, Z), method="linear")
     H = 0.5 * (height[2:, 1:-1] + height[:-2, 1:-1] + height[1:-1, 2:] + height[1:-1, :-2] - 4 * height[1:-1, 1:-1]) / d0 ** 2
     return float(np.sqrt(np.nanmean(H ** 2)) * d0), height

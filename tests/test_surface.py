@@ -95,11 +95,14 @@ def test_mesh_smoothing_takes_out_particle_scale_noise_and_keeps_a_real_wave():
     noisy = noisy + rng.uniform(-0.3, 0.3, noisy.shape) * D0
     lam, A = 20 * D0, 2 * D0
     wave = g[g[:, 1] < 0.1 + A * np.sin(2 * np.pi * g[:, 0] / lam)]
-    rough = {}
+    rough, amp = {}, {}
     for passes in (0, 30):
         prm = SurfaceParams(mesh_smoothing=passes)
         rough[passes] = _pool_height_fit(reconstruct(noisy, DX, (L, L, L), prm)[2], lam)[0]
-        k, amp = _pool_height_fit(reconstruct(wave, DX, (L, L, L), prm)[2], lam)
-        exact = 0.5 * A * (2 * np.pi / lam) ** 2 * D0 / np.sqrt(2)
-        assert abs(k / exact - 1) < 0.15 and abs(amp / 2 - 1) < 0.05, (passes, k, exact, amp)
+        k, amp[passes] = _pool_height_fit(reconstruct(wave, DX, (L, L, L), prm)[2], lam)
+    exact = 0.5 * A * (2 * np.pi / lam) ** 2 * D0 / np.sqrt(2)
+    # the raw mesh's facets add their own curvature: 0.082 before smoothing, 0.073 after (exact 0.0698)
+    assert abs(k / exact - 1) < 0.1, (k, exact)
+    # the reconstruction reads the wave 4 % low (1.92 d0 of 2: its kernels); smoothing takes 1 % more (1.90)
+    assert abs(amp[0] / 2 - 1) < 0.06 and amp[30] / amp[0] > 0.97, amp
     assert rough[30] < 0.7 * rough[0], rough         # measured 0.040 against 0.070

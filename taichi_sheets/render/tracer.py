@@ -371,7 +371,17 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
                             n2 = -n2
                         ok2, d2 = _refract(dt, n2, ior)
                         out_d = d2 if ok2 else dt - 2.0 * dt.dot(n2) * n2
-                    bg = _environment(field, q + 0.5 * h * out_d, out_d, sun, origin, h, nres, level, lo, hi, checker,
+                    start = q + 0.5 * h * out_d
+                    # liquid lying on the floor: the ray inside meets the floor before it leaves the liquid,
+                    # and sees the floor under it (lit, in the liquid's shadow), not what lies below y = 0
+                    if dt[1] < -1e-6:
+                        t_floor = ti.max(-q0[1] / dt[1], 0.0)
+                        if not hit2 or t_floor < t2:
+                            L = t_floor + 0.5 * h
+                            out_d = dt
+                            start = q0 + t_floor * dt
+                            start[1] = 1e-4 * h
+                    bg = _environment(field, start, out_d, sun, origin, h, nres, level, lo, hi, checker,
                                       sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank, props, n_props)
                     # an air bubble on the way (index 1 inside the liquid's): it reflects by Fresnel, totally
                     # beyond the critical angle (its rim), and the light through it skips its chord
