@@ -70,8 +70,8 @@ def test_dam_break_render_matches_stored_baseline():
                     "look at it and commit it")
     base = iio.imread(path).astype(float)
 
-    def changed(im):  # fraction of pixels that differ visibly (by more than 12/255 in some channel)
-        return float(np.mean(np.abs(im.astype(float) - base).max(-1) > 12))
+    def changed(im):  # fraction of pixels that differ visibly (by more than 6/255 in some channel)
+        return float(np.mean(np.abs(im.astype(float) - base).max(-1) > 6))
     # particles jittered by 0.2 Δx change ~2 % of the pixels; 5 % is the tolerance
     assert changed(img) < 0.05
     # the tolerance still catches a missing or misplaced liquid (the liquid is ~9 % of this picture)

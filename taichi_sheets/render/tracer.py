@@ -372,8 +372,11 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
                         ok2, d2 = _refract(dt, n2, ior)
                         out_d = d2 if ok2 else dt - 2.0 * dt.dot(n2) * n2
                     start = q + 0.5 * h * out_d
+                    sig_bg = sig_shadow
                     # liquid lying on the floor: the ray inside meets the floor before it leaves the liquid,
-                    # and sees the floor under it (lit, in the liquid's shadow), not what lies below y = 0
+                    # and sees the floor under it, lit through the liquid by its own attenuation (the soft
+                    # shadow's stronger coefficient is for the floor beside a drop, where a real one throws
+                    # caustics and a shadow; under a film the floor is about as bright as around it)
                     if dt[1] < -1e-6:
                         t_floor = ti.max(-q0[1] / dt[1], 0.0)
                         if not hit2 or t_floor < t2:
@@ -381,8 +384,9 @@ def render(field: ti.types.ndarray(), nfield: ti.types.ndarray(), origin: vec3, 
                             out_d = dt
                             start = q0 + t_floor * dt
                             start[1] = 1e-4 * h
+                            sig_bg = (sigma_a[0] + sigma_a[1] + sigma_a[2]) / 3.0 + sigma_s
                     bg = _environment(field, start, out_d, sun, origin, h, nres, level, lo, hi, checker,
-                                      sig_shadow, wall_p, wall_n, wall_on, dom_hi, tank, props, n_props)
+                                      sig_bg, wall_p, wall_n, wall_on, dom_hi, tank, props, n_props)
                     # an air bubble on the way (index 1 inside the liquid's): it reflects by Fresnel, totally
                     # beyond the critical angle (its rim), and the light through it skips its chord
                     F_b = 0.0
