@@ -172,16 +172,13 @@ def _render(args) -> None:
         raise ConfigError(f"--workers {args.workers} is out of range: valid range [1, 1024]")
     ray = None
     if args.workers and args.workers > 1:
-        try:
-            import ray
-        except ImportError:
+        from .wedge import ray_runtime
+        ray = ray_runtime(args.address, args.workers)
+        if ray is None:
             print('render: --workers needs Ray (pip install "taichi-sheets[ray]"): rendering here, one frame after '
                   'another', file=sys.stderr)
     if ray is not None:
         from .pictures import render_chunk
-        if not ray.is_initialized():
-            kw = dict(address=args.address) if args.address else dict(num_cpus=args.workers)
-            ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
         names = [f.name for f in files]
         task = ray.remote(num_cpus=1)(render_chunk)
         chunks = [names[k::args.workers] for k in range(args.workers) if names[k::args.workers]]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io as cache
-from .errors import ConfigError
+from .errors import ConfigError, SimulationError
 
 MAX_VARIANTS = 256
 
@@ -95,8 +95,9 @@ def summary_row(v: Variant, folder: Path) -> dict:
             "mass_kg": last.get("mass"), "volume_m3": last.get("volume"), "max_cfl": last.get("max_cfl")}
 
 
-def _ray(address: str | None, workers: int | None):
-    """The Ray module, initialised (local runtime, or the cluster at `address`); None if absent."""
+def ray_runtime(address: str | None, workers: int | None):
+    """The Ray module, initialised (a local runtime of `workers` CPUs, or the cluster at `address`); None
+    when Ray is not installed (an `address` then is an error)."""
     try:
         import ray
     except ImportError:
@@ -125,7 +126,7 @@ def wedge(base, set_items: list[str], res: str | None, out, address: str | None 
             say(f"wedge: {v.name} is finished, skipped")
     quiet = replace(base, progress=False)
     rows = {}
-    ray = _ray(address, workers) if (use_ray and todo) else None
+    ray = ray_runtime(address, workers) if (use_ray and todo) else None
     if ray is not None:
         task = ray.remote(num_cpus=1)(run_variant)
         pending = {task.remote(quiet, v, str((out / v.name).resolve())): v for v in todo}
@@ -136,22 +137,31 @@ def wedge(base, set_items: list[str], res: str | None, out, address: str | None 
             try:
                 rows[v.name] = ray.get(done[0])
             except ray.exceptions.RayTaskError as e:
-                cause = e.cause if isinstance(getattr(e, "cause", None), Exception) else e
-                raise type(cause)(f"variant {v.name}: {cause}") if isinstance(cause, ConfigError) else \
-                    RuntimeError(f"variant {v.name} failed: {cause}") from None
+                _named(v, getattr(e, "cause", None) or e)
             say(f"wedge: {v.name} done ({len(rows)}/{len(todo)})")
     else:
         if todo and use_ray:
             say(f"wedge: Ray is not installed (the `ray` extra): running the {len(todo)} variants one after another")
         for k, v in enumerate(todo):
             say(f"wedge: {v.name} ({k + 1}/{len(todo)})")
-            rows[v.name] = run_variant(quiet, v, str(out / v.name))
+            try:
+                rows[v.name] = run_variant(quiet, v, str(out / v.name))
+            except (ConfigError, SimulationError) as e:
+                _named(v, e)
     table = [rows.get(v.name) or summary_row(v, out / v.name) for v in vs]
     cache.write_json(out / "wedge.json", {"scene": base.scene, "variants": table})
     (out / "summary.md").write_text(_markdown(base.scene, table))
     sheet = contact_sheet(out, vs)
     say(f"wedge: {len(vs)} variants; summary {out / 'summary.md'}" + (f", contact sheet {sheet}" if sheet else ""))
     return out
+
+
+def _named(v: Variant, cause: BaseException):
+    """Raise a variant's failure as the CLI reports it (exit 2 for bad input, 1 otherwise), naming the variant;
+    the finished variants stay on disk and the next start skips them."""
+    if isinstance(cause, ConfigError):
+        raise ConfigError(f"variant {v.name}: {cause}") from None
+    raise SimulationError(f"variant {v.name}: {cause}") from None
 
 
 def _fmt(x, spec):

@@ -40,6 +40,13 @@ def test_a_wedge_runs_each_variant_skips_finished_ones_and_resumes_a_killed_one(
     assert sum("is finished, skipped" in s for s in said) == 2
 
 
+def test_a_failing_variant_is_named_and_the_finished_ones_stay(tmp_path):
+    from taichi_sheets.errors import ConfigError
+    with pytest.raises(ConfigError, match=r"variant res16__cfl=99: cfl = 99.0 is out of range"):
+        wedge(RunSettings(**BASE), ["cfl=1,99"], "16", tmp_path / "w", use_ray=False, say=lambda s: None)
+    assert (tmp_path / "w" / "res16__cfl=1" / "particles" / "0002.ply").exists()
+
+
 @pytest.mark.parametrize("args,words", [
     (["--set", "cfl=1,,2"], "give comma-separated values"),
     (["--res", "16,x"], "--res '16,x' is not valid"),
