@@ -11,6 +11,19 @@ import numpy as np
 from . import io as cache
 from .errors import ConfigError
 
+TANKS = ("auto", "none", "matte", "glass")   # --tank: auto takes the scene's hint; the rest, render.TANKS
+
+
+def check_tank(tank: str) -> None:
+    if tank not in TANKS:
+        raise ConfigError(f"--tank {tank!r} is not valid: one of {', '.join(TANKS)}")
+
+
+def size3(size) -> np.ndarray:
+    """A domain's size as three numbers (a 2D domain has no depth)."""
+    size = np.asarray(size, float)
+    return np.append(size, 0.0) if size.size == 2 else size
+
 
 @dataclass
 class PictureSettings:
@@ -27,8 +40,7 @@ class PictureSettings:
                               "[8, 8192] pixels")
         if not (1 <= self.spp <= 256):
             raise ConfigError(f"--spp {self.spp} is out of range: valid range [1, 256] samples per pixel")
-        if self.tank not in ("auto", "none", "matte", "glass"):
-            raise ConfigError(f"--tank {self.tank!r} is not valid: one of auto, none, matte, glass")
+        check_tank(self.tank)
         if self.mesh_format not in ("ply", "obj"):
             raise ConfigError(f"--mesh-format {self.mesh_format!r} is not valid: one of ply, obj")
 
@@ -48,8 +60,7 @@ class Pictures:
         self.material, self.hints, self.s = material, hints or {}, settings
         self.walls = [(tuple(p), tuple(n)) for p, n in walls]
         self.view = view or View()
-        size3 = np.resize(np.append(self.size, 0.0), 3) if dim == 2 else self.size
-        self.box = (np.zeros(3), size3) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
+        self.box = (np.zeros(3), size3(self.size)) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
         self.tank = str(self.hints.get("tank", "none")) if settings.tank == "auto" else settings.tank
         self.props = np.zeros((0, 8)) if props is None else np.asarray(props, float).reshape(-1, 8)
 
@@ -187,8 +198,7 @@ def for_cache(d: Path, settings: PictureSettings, view=None, box=None) -> tuple[
     if box is None:
         box = liquid_bounds(files, dim, 0.75 * dx)
     if box is not None:
-        size3 = np.resize(np.append(size, 0.0), 3) if dim == 2 else size
-        box = (np.maximum(box[0], -0.5 * dx), np.minimum(box[1], size3 + 0.5 * dx))
+        box = (np.maximum(box[0], -0.5 * dx), np.minimum(box[1], size3(size) + 0.5 * dx))
     return Pictures(dim, m["grid"]["dx_m"], size, mat, hints, settings, walls_of(m.get("scene", {})), view,
                     box, props_of(m.get("scene", {}), size)), files
 
@@ -232,8 +242,7 @@ def props_of(scene_desc: dict, size) -> np.ndarray:
     `nozzle=True` (a tube 1.3× the mouth's radius, from the mouth back along the jet to the domain's
     boundary)."""
     out = []
-    for sd in scene_desc.get("solids", []):
-        shape = sd.get("shape", sd) if isinstance(sd, dict) else {}
+    for shape in _shapes(scene_desc):
         if shape.get("type") == "Cylinder" and len(shape.get("center", ())) == 3:
             a = np.zeros(3)
             a[int(shape.get("axis", 1))] = 1.0
@@ -254,11 +263,16 @@ def props_of(scene_desc: dict, size) -> np.ndarray:
     return np.asarray(out, float).reshape(-1, 8)
 
 
+def _shapes(scene_desc: dict):
+    """The shapes of the colliders in a scene's description (`Scene.describe`)."""
+    for sd in scene_desc.get("solids", []):
+        yield sd.get("shape", sd) if isinstance(sd, dict) else {}
+
+
 def walls_of(scene_desc: dict) -> list:
     """(point, normal) of the planar colliders in a scene's description (`Scene.describe`)."""
     out = []
-    for sd in scene_desc.get("solids", []):
-        shape = sd.get("shape", sd) if isinstance(sd, dict) else {}
+    for shape in _shapes(scene_desc):
         if shape.get("type") == "Plane" and len(shape.get("point", ())) == 3:
             out.append((shape["point"], shape["normal"]))
     return out

@@ -42,8 +42,8 @@ class RunSettings:
     tank: str = "auto"      # the domain's side walls in pictures: auto (the scene's), none, matte, glass
 
     def validate(self):
-        if self.tank not in ("auto", "none", "matte", "glass"):
-            raise ConfigError(f"--tank {self.tank!r} is not valid: one of auto, none, matte, glass")
+        from .pictures import check_tank
+        check_tank(self.tank)
         if self.frames is not None:
             check_value("--frames", self.frames, dict(lo=1, hi=1_000_000))
         if self.fps is not None:
@@ -211,7 +211,7 @@ def run(s: RunSettings) -> Path:
                                         "curvature_smoothing_passes": sim.tension.passes if sim.tension else None}},
     }
     from .pictures import PictureSettings, Pictures, props_of, walls_of
-    desc = scene.describe()
+    desc = meta["scene"]
     pics = Pictures(scene.dim, sim.dx, sim.grid.size, scene.material.name, scene.camera,
                     PictureSettings(s.width, s.height, s.spp, s.preview, tank=s.tank), walls_of(desc),
                     s.view, props=props_of(desc, sim.grid.size))

@@ -140,7 +140,5 @@ class View:
 
 def preset(size, hints: dict | None = None, angle: float = 0.0, aspect: float = 16 / 9) -> Camera:
     """The default view of a domain of `size`: the whole domain box in view."""
-    size = np.asarray(size, float)
-    if size.size == 2:
-        size = np.array([size[0], size[1], 0.0])
-    return View().camera(np.zeros(3), size, hints, aspect, angle)
+    from ..pictures import size3
+    return View().camera(np.zeros(3), size3(size), hints, aspect, angle)
