@@ -200,6 +200,76 @@ def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0,
                 cg_iters=iters, wall_s=time.perf_counter() - t_start, cells=list(g.res))
 
 
+def standing_wave(res: int = 32, amplitude: float = 0.004, periods: float = 1.5, sets: dict | None = None,
+                  length: float = 0.1, depth: float = 0.03, width_cells: int = 8) -> dict:
+    """The gravest sloshing mode of a tank (linear water waves): η = a cos(kx) cos(ωt), k = π/L,
+    ω² = gk·tanh(kH) (Lamb §228), in a 3D tank `length` long, `depth` deep and `width_cells` cells wide
+    (the mode is uniform across it), water at rest with its top displaced (inviscid: water's ν damps this
+    mode at 2νk² ≈ 0.002/s; tension shifts ω by σk²/(ρg) ≈ 0.7 %, both off). The amplitude is read from
+    the particles every 1/48 s: to first order in a/H, ⟨y·cos kx⟩ over the liquid's mass is a/2; a·cos(ωt + φ)
+    + c is fitted. Energy: a linear standing wave trades its initial potential energy ¼ρga²·L·W for kinetic
+    energy and back, so the largest kinetic energy in each half period should equal it; the ratio of the last
+    half period's to the first's is how much the solver adds (> 1) or takes away (< 1)."""
+    from dataclasses import dataclass
+
+    from scipy.optimize import curve_fit
+
+    from .config import apply_overrides
+    from .materials import WATER
+    from .scene import LiquidBody, Scene
+    from .shapes import Shape
+    from .solver import Simulation
+    t_start = time.perf_counter()
+    L, H, a0 = float(length), float(depth), float(amplitude)
+    k = math.pi / L
+    dx = L / res
+    W = width_cells * dx
+
+    @dataclass
+    class _Displaced(Shape):
+        def __post_init__(self):
+            self.dim = 3
+
+        def sdf(self, p):
+            return p[:, 1] - (H + a0 * np.cos(k * p[:, 0]))
+
+        def bounds(self):
+            return np.zeros(3), np.array([L, H + a0, W])
+
+    scene = Scene("standing_wave", 3, (L, 2 * H, W), liquids=[LiquidBody(_Displaced())], material=WATER,
+                  res=res, frames=int(round(periods * 48)), fps=48.0)
+    prm = apply_overrides(SolverParams(), {"viscosity.enabled": "false", "surface_tension.enabled": "false",
+                                           **(sets or {})})
+    sim = Simulation(scene, prm, res=res)
+    g = prm.gravity
+    om = math.sqrt(g * k * math.tanh(k * H))
+    T = 2 * math.pi / om
+    n = int(math.ceil(periods * T * 48))
+    ts, amp, ke = [], [], []
+    for f in range(n + 1):
+        if f:
+            sim.step(1.0 / 48)
+        d = sim.p.numpy()
+        m, x, v = d["m"], d["x"], d["v"]
+        ts.append(sim.t)
+        amp.append(2.0 * float(np.sum(m * x[:, 1] * np.cos(k * x[:, 0])) / np.sum(m)))
+        ke.append(0.5 * float(np.sum(m * np.sum(v * v, axis=1))) * WATER.density * sim.d0 ** 3)
+    ts, amp, ke = np.array(ts), np.array(amp), np.array(ke)
+    fit = lambda t, a, w, ph, c: a * np.cos(w * t + ph) + c  # noqa: E731
+    p, _ = curve_fit(fit, ts, amp, p0=[amp[0], om, 0.0, 0.0], maxfev=20000)
+    pe0 = 0.25 * WATER.density * g * a0 * a0 * L * W
+    half = int(round(0.5 * T * 48))
+    ke_first = float(ke[:half + 1].max())
+    ke_last = float(ke[-half - 1:].max())
+    return dict(case="standing_wave", res=res, cells=list(sim.cells), particles=int(sim.p.n),
+                amplitude_m=a0, amplitude_read_m=float(amp[0]), omega_exact=om, omega=float(abs(p[1])),
+                period_error=float(om / abs(p[1]) - 1.0), fitted_amplitude_m=float(abs(p[0])),
+                wave_energy_j=pe0, ke_first_half_j=ke_first, ke_last_half_j=ke_last,
+                energy_ratio=ke_last / ke_first, substeps=int(sim.counters["substeps"]),
+                volume_change=float(sim.pressure.last.get("volume", 0.0) / sim.pressure.V0 - 1.0),
+                wall_s=time.perf_counter() - t_start, t=ts.tolist(), a=amp.tolist(), ke=ke.tolist())
+
+
 def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revolutions: float = 1.0,
                   viscosity: float = 10.0, flip_alpha: float = 1.0, coupling: str = "split") -> dict:
     """A freely rotating blob (no gravity, μ = 10 Pa·s) keeps its angular momentum: a rigid rotation

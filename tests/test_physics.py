@@ -9,7 +9,7 @@ from taichi_sheets.scene import LiquidBody, Nozzle, Scene
 from taichi_sheets.scenes import load_scene
 from taichi_sheets.shapes import Box, Sphere
 from taichi_sheets.solver import Simulation
-from taichi_sheets.validation import dam_break_front, front_errors
+from taichi_sheets.validation import dam_break_front, front_errors, standing_wave
 
 
 @pytest.mark.parametrize("dim,res", [(2, 32), (3, 16)])
@@ -109,6 +109,22 @@ def test_dam_break_front_matches_reference_and_leads_experiment():
     print("dam break Z", r["Z"], "vs SPH", e["z_ref"], "errors", e["err_ref"], "vs experiment", e["dev_exp"])
     assert max(abs(v) for v in e["err_ref"]) <= 0.05
     assert min(e["dev_exp"]) > 0.0  # frictionless solvers run ahead of Martin & Moyce
+
+
+def test_a_standing_wave_sloshes_at_the_linear_theory_period():
+    """The gravest sloshing mode of a 10 cm tank of water 3 cm deep, 4 mm high (a/H = 0.13), 32 cells
+    along it: ω² = gk·tanh(kH) (period 0.417 s). Measured: period 1.2 % long, the particle reader sees the
+    4.00 mm it was given as 3.97 mm, the first half period's kinetic energy 0.9× the wave's ¼ρga²LW.
+    The solver ADDS energy to a calm wave: the last half period's kinetic energy is 1.34× the first's over
+    1.5 periods (1.10× without the PI volume controller, which then lets 3.3 % of the volume go; 1.27×
+    without the position correction; 1.25× at FLIP α = 0.9): the bound guards today's value, the physics
+    wants ≤ 1 (water's ν takes 0.2 % a second off this mode). That is what keeps the drop's pool moving."""
+    r = standing_wave(32, periods=1.5)
+    print({k: v for k, v in r.items() if k not in ("t", "a", "ke")})
+    assert abs(r["amplitude_read_m"] / r["amplitude_m"] - 1.0) < 0.02, r
+    assert abs(r["period_error"]) <= 0.03, r
+    assert 0.75 <= r["ke_first_half_j"] / r["wave_energy_j"] <= 1.1, r
+    assert r["energy_ratio"] <= 1.5, r
 
 
 def test_same_seed_reproduces_bit_for_bit():
