@@ -181,7 +181,12 @@ class SurfaceTensionParams(_Switch):
     curvature: str = param("heights", choices=("heights", "levelset"),
                            doc="κ from height functions where the surface allows them (else the level set's ∇·n), "
                            "or the level set's ∇·n everywhere")
-    smoothing: int = param(2, 0, 8, doc="passes of the 3^d surface-weighted average of κ (particle noise in ρ)")
+    smoothing: int = param(2, 0, 8, doc="passes of the 3^d surface-weighted average A of κ (particle noise in ρ) "
+                           "with smoothing_filter=box; 0: raw κ (either filter)")
+    smoothing_filter: str = param("flat", choices=("flat", "box"),
+                                  doc="flat: (11A + 26A² − 21A³)/16 of κ, long waves kept (response 1 − O(k⁴)), "
+                                  "3-cell waves and the 2-cell checkerboard taken out; box: A^smoothing (each pass "
+                                  "also flattens a drop's mode 2: 2 passes put its period 5.8 % long at 16 cells)")
     smoothing_max_oh: float = param(1.0, 0.0, None, lo_open=True,
                                     doc="κ is averaged only below this grid Ohnesorge number μ/√(ρσΔx) of a viscous "
                                     "scene: above it the viscous solve damps the grid-scale capillary noise itself, "

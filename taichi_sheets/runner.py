@@ -208,7 +208,9 @@ def run(s: RunSettings) -> Path:
                                         surface_tension.capillary_dt(scene.material.density,
                                                                      scene.material.surface_tension, sim.dx),
                                         "grid_ohnesorge": sim.tension.grid_ohnesorge if sim.tension else None,
-                                        "curvature_smoothing_passes": sim.tension.passes if sim.tension else None}},
+                                        "curvature_smoothing_passes": sim.tension.passes if sim.tension else None,
+                                        "curvature_filter": (("flat" if sim.tension.flat else "box") if sim.tension
+                                                             else None)}},
     }
     from .pictures import PictureSettings, Pictures, props_of, walls_of
     desc = meta["scene"]

@@ -235,6 +235,25 @@ def _smooth(dim: ti.template(), raw: ti.types.ndarray(), dep: ti.types.ndarray()
     return out
 
 
+# (11A + 26A² − 21A³)/16 of the box average A (eigenvalue a = (1 + 2cos θ)/3 along the surface): f(1) = 1 and
+# f'(1) = 0, so long waves (a drop's mode 2 at 16 cells per diameter: a = 0.98) keep their curvature to 1e-3,
+# where A² loses 4 % of it (its period runs 2 % longer per pass); f = 0 at a = 0 (3-cell waves) and a = −⅓
+# (the 2-cell checkerboard of particle noise). Measured at 16 cells per diameter: mode-2 period 2D 5.8 → 3.4 %,
+# 3D 6.9 → 2.6 % long; static drop's spurious currents 3D 2 → 4.9 % of √(σ/ρR) (one box pass: 9.4 %)
+FLAT = (11.0 / 16.0, 26.0 / 16.0, -21.0 / 16.0)
+
+
+@ti.kernel
+def _flat(a1: ti.types.ndarray(), a2: ti.types.ndarray(), nc: ti.i32, kappa: ti.types.ndarray()) -> ti.f32:
+    """κ = FLAT · (Aκ, A²κ, A³κ); A³κ arrives in `kappa`. Returns max |κ|."""
+    out = 0.0
+    for c in range(nc):
+        k = FLAT[0] * a1[c] + FLAT[1] * a2[c] + FLAT[2] * kappa[c]
+        kappa[c] = k
+        ti.atomic_max(out, ti.abs(k))
+    return out
+
+
 def capillary_dt(density: float, sigma: float, dx: float, viscosity: float = 0.0, cfl: float = 1.0,
                  viscous_cfl: float = 0.0) -> float:
     """The explicit jump's time-step limit: cfl·√(ρΔx³/(2πσ)) (Brackbill et al. 1992: the shortest capillary
@@ -281,6 +300,10 @@ class SurfaceTension:
         self.raw = ti.ndarray(ti.f32, grid.nc)                    # ∇·n before smoothing (1/m)
         self.dep = ti.ndarray(ti.f32, grid.nc)                    # depth below the surface ρ reads (cells)
         self.kmax = (grid.dim - 1) / grid.dx * params.max_curvature  # clamp of |κ| (1/m)
+        self.flat = self.passes > 0 and params.smoothing_filter == "flat"
+        if self.flat:
+            self.a1 = ti.ndarray(ti.f32, grid.nc)  # Aκ, A²κ (1/m)
+            self.a2 = ti.ndarray(ti.f32, grid.nc)
         self.last = dict(max_curvature=0.0)
 
     def dt_limit(self) -> float:
@@ -299,11 +322,16 @@ class SurfaceTension:
         if self.passes == 0:
             pressure.kappa.copy_from(self.raw)
             kabs = float(np.abs(self.raw.to_numpy()).max()) if g.nc else 0.0
+        elif self.flat:
+            _smooth(g.dim, self.raw, self.dep, g.res3, self.a1)
+            _smooth(g.dim, self.a1, self.dep, g.res3, self.a2)
+            _smooth(g.dim, self.a2, self.dep, g.res3, pressure.kappa)
+            kabs = float(_flat(self.a1, self.a2, g.nc, pressure.kappa))
         else:
             kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
-        for _ in range(self.passes - 1):
-            self.raw.copy_from(pressure.kappa)
-            kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
+            for _ in range(self.passes - 1):
+                self.raw.copy_from(pressure.kappa)
+                kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
         pressure.jump = self.sigma * dt / (self.density * g.dx)
         pressure.jump_scale = pressure.jump * kabs
         self.last = dict(max_curvature=kabs, height_cells=nh)

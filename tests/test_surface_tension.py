@@ -19,31 +19,33 @@ def test_static_drop_has_the_laplace_pressure_and_small_spurious_currents(dim):
     r = static_drop(dim, 16)
     print(r)
     assert abs(r["dp_error_max"]) <= 0.05, r       # measured: 2D 1.9 %, 3D 2.8 % (heights)
-    assert r["spurious_particles"] <= 0.05, r      # ≤ 5 % of √(σ/(ρR)); measured 2D 0.5 %, 3D 2 %
+    assert r["spurious_particles"] <= 0.05, r      # ≤ 5 % of √(σ/(ρR)); measured 2D 0.4 %, 3D 4.9 % (the flat κ
+    # filter; 2 % with two box passes, 9.4 % with one)
     assert r["dt_limit"] == "capillary"
 
 
 def test_oscillating_drop_mode_2_period():
     r = oscillating_drop(2, 16)
     print(r)
-    # Rayleigh's ω² = 6σ/(ρR³). Measured with height-function curvature: the period runs 5.8 % long
-    # at 16 cells per diameter (17 % at 8, 3.3 % at 32; 3D 6.9 % at 16), where the level set's ∇·n
-    # ran 9 %: the issue's 3 % (2D) and 5 % (3D) are NOT met yet; this bound guards what it does today
-    assert abs(r["period_error"]) <= 0.08, r
+    # Rayleigh's ω² = 6σ/(ρR³). Measured with height-function curvature and the flat κ filter: the period
+    # runs 3.4 % long at 16 cells per diameter (2.5 % at 32; 3D 2.6 % at 16, within the issue's 5 %); two
+    # box passes ran 5.8 % (3.3 % at 32, 3D 6.9 %), one 3.6 % (2.1 % at 32, but 3D spurious currents 9.4 %).
+    # The issue's 3 % (2D at 16) and 1.5 % (at 32) are NOT met yet; this bound guards what it does today
+    assert abs(r["period_error"]) <= 0.045, r
 
 
 def test_capillary_wave_follows_prosperettis_solution():
     """Tension and viscosity together against Prosperetti (1981), 16 cells per wavelength. Measured:
-    RMS/a0 0.42, frequency 16 % low (the κ averaging and the 5-column fit flatten a 16-cell wave; 6 %
-    low without the averaging), decay 1.6/s against 0.70/s (the surface's PIC fraction α = 0.5). The
-    issue's RMS/a0 ≤ 0.05 is NOT met; these bounds guard what it does. With the tension jump taken in
+    RMS/a0 0.35, frequency 12 % low (0.42 and 16 % with two box passes of κ; 6 % low without any averaging:
+    the 5-column fit flattens a 16-cell wave too), decay 1.7/s against 0.70/s (the surface's PIC fraction
+    α = 0.5). The issue's RMS/a0 ≤ 0.05 is NOT met; these bounds guard what it does. With the tension jump taken in
     both halves of the split projection (the bug before session 6) the wave ran 1.4× too fast."""
     r = capillary_wave(16, 0.01)
     print({k: v for k, v in r.items() if k not in ("t", "a", "a_ref")})
     assert abs(r["a_initial_over_a0"] - 1.0) < 1e-3, r
     assert 0.75 <= r["omega_ratio"] <= 1.05, r
     assert r["decay_ref_per_s"] <= r["decay_per_s"] <= 3.0 * r["decay_ref_per_s"], r
-    assert r["rms_over_a0"] <= 0.5, r
+    assert r["rms_over_a0"] <= 0.4, r
 
 
 @pytest.mark.parametrize("dim", [2, 3])
