@@ -59,6 +59,13 @@ def _free_fall(res):
     return abs(drop / expect - 1.0), {"drop_m": float(drop), "exact_m": expect}
 
 
+def _standing_wave(res):
+    from .validation import standing_wave
+    r = standing_wave(res, periods=1.5)
+    return abs(r["period_error"]), {"period_error": r["period_error"], "energy_ratio": r["energy_ratio"],
+                                    "volume_change": r["volume_change"]}
+
+
 def _poisson(n):
     from .validation import manufactured_poisson
     r = manufactured_poisson(n)
@@ -147,6 +154,9 @@ CASES = [
          (16, 32, 64), (16, 24, 32), _hydrostatic),
     Case("free_fall", "|drop / (½gt²) − 1| at t = 0.3 s", "½gt² (exact)", "cells across", (16, 32, 64), (16, 24, 32),
          _free_fall),
+    Case("standing_wave", "|T / T_exact − 1|, a tank's gravest sloshing mode (3D, a/H = 0.13)",
+         "linear water waves ω² = gk·tanh(kH)", "cells along the tank", (16, 24, 32, 48), (16, 24, 32),
+         _standing_wave),
     Case("poisson", "max |p − p_exact| / max |p|", "manufactured p = (R² − r²)eˣ in a disc, p = 0 on its edge",
          "cells across", (16, 32, 64, 128), (16, 32, 64), _poisson),
     Case("dam_break_2d", "max over T = 1, 2, 3 of |Z − Z_ref| / Z_ref (surge front)",
