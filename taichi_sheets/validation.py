@@ -205,7 +205,7 @@ def standing_wave(res: int = 32, amplitude: float = 0.004, periods: float = 1.5,
     """The gravest sloshing mode of a tank (linear water waves): η = a cos(kx) cos(ωt), k = π/L,
     ω² = gk·tanh(kH) (Lamb §228), in a 3D tank `length` long, `depth` deep and `width_cells` cells wide
     (the mode is uniform across it), water at rest with its top displaced (inviscid: water's ν damps this
-    mode at 2νk² ≈ 0.002/s; tension shifts ω by σk²/(ρg) ≈ 0.7 %, both off). The amplitude is read from
+    mode at 2νk² ≈ 0.002/s; tension raises ω² by σk²/(ρg) ≈ 0.7 %, ω by 0.4 %: both off). The amplitude is read from
     the particles every 1/48 s: to first order in a/H, ⟨y·cos kx⟩ over the liquid's mass is a/2; a·cos(ωt + φ)
     + c is fitted. Energy: a linear standing wave trades its initial potential energy ¼ρga²·L·W for kinetic
     energy and back, so the largest kinetic energy in each half period should equal it; the ratio of the last
