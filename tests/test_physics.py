@@ -114,7 +114,7 @@ def test_dam_break_front_matches_reference_and_leads_experiment():
 def test_a_standing_wave_sloshes_at_the_linear_theory_period():
     """The gravest sloshing mode of a 10 cm tank of water 3 cm deep, 4 mm high (a/H = 0.13), 32 cells
     along it: ω² = gk·tanh(kH) (period 0.417 s). Measured: period 1.2 % long (−10 % at 16 cells), the
-    particle reader sees the 4.00 mm it was given as 3.97 mm, the first half period's kinetic energy 0.9× the
+    particle reader sees the 4.00 mm it was given as 3.97 mm, the first half period's kinetic energy 0.96× the
     wave's ¼ρga²LW. The solver ADDS energy to a calm wave: the last half period's kinetic energy is 1.34× the
     first's over 1.5 periods, and the interior's density falls from 1 to 0.935 (the PI volume controller
     inflates the liquid: Σ min(ρ, 1) reads FLIP's particle noise as lost volume); 1.10× with no controller,
