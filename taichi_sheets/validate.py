@@ -259,6 +259,7 @@ def _plots(out: Path, results: list) -> list:
     import matplotlib.pyplot as plt
     files = []
     fig_all, ax_all = plt.subplots(figsize=(7, 5))
+    ax_all.set_prop_cycle(color=plt.cm.tab20.colors)  # 12+ cases and peers: the default 10 colours repeat
     for r in results:
         rows = [x for x in r["rows"] if x["error"] > 0]
         if not rows:
