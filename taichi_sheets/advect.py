@@ -36,3 +36,15 @@ def _advect(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n:
 
 def advect(p, grid, dt: float) -> None:
     _advect(grid.dim, p.x, p.v, p.n, grid.u, grid.u_old, grid.solid_phi, grid.dx, grid.res3, dt, 0.1 * grid.dx)
+
+
+@ti.kernel
+def _shift(dim: ti.template(), x: ti.types.ndarray(), n: ti.i32, d: ti.types.ndarray(), dx: ti.f32, res: ivec3):
+    for p in range(n):
+        x[p] += sample_velocity(dim, d, x[p], dx, res)
+
+
+def shift(p, grid, d) -> None:
+    """Move every particle by the face field d (m) interpolated at it: the density correction
+    (`PressureSolver.density_displacement`); `advect` then keeps them out of solids and walls."""
+    _shift(grid.dim, p.x, p.n, d, grid.dx, grid.res3)

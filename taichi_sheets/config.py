@@ -88,6 +88,16 @@ class PressureParams(Validated):
                                     "tank has few); while it saturates it stops integrating (anti-windup)")
     multigrid: bool = param(True, choices=(True, False),
                             doc="multigrid preconditioner (false: Jacobi-preconditioned CG)")
+    density_correction: float = param(1.0, 0.0, 1.0, unit="per substep",
+                                      doc="share of the over-density max(ρ − 1, 0) moved out of each liquid cell "
+                                      "per substep by displacing particles along −∇φ (one more solve with the "
+                                      "projection's matrix; velocities untouched); 0 = off")
+    density_deadband: float = param(1e-4, 0.0, 0.5, doc="over-density the density correction leaves alone (a "
+                                    "tank at rest reads ρ − 1 ~ 1e-6 of round-off; moving particles by it stirs the tank)")
+    density_tol: float = param(0.05, 0.0, 1.0, lo_open=True, unit="× max over-density",
+                               doc="CG tolerance of the density correction's solve")
+    density_max_shift: float = param(0.25, 0.0, 1.0, lo_open=True, unit="Δx per substep",
+                                     doc="largest displacement component the density correction applies")
 
 
 @dataclass(frozen=True)

@@ -133,6 +133,61 @@ def _update(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarr
 
 
 @ti.kernel
+def _density_rhs(mtype: ti.types.ndarray(), rho: ti.types.ndarray(), b: ti.types.ndarray(), nc: ti.i32,
+                 scale: ti.f32, band: ti.f32) -> ti.f64:
+    """b ← scale·max(ρ − 1 − band, 0) on liquid cells (the over-density to move away); return max|b|."""
+    out = ti.cast(0.0, ti.f64)
+    for c in range(nc):
+        v = ti.cast(0.0, ti.f64)
+        if mtype[c] == LIQUID:
+            v = ti.cast(scale * ti.max(rho[c] - 1.0 - band, 0.0), ti.f64)
+        b[c] = v
+        ti.atomic_max(out, v)
+    return out
+
+
+@ti.func
+def _dface(dim: ti.template(), mtype: ti.template(), ctype: ti.template(), rho: ti.template(), w: ti.template(),
+           q: ti.template(), I, a: ti.template(), res, theta_min):
+    """−∂q/∂x_a on the open face I (ghost fluid at the free surface as in `_update`), 0 elsewhere."""
+    val = 0.0
+    if _open(dim, ctype, I, a, res) and w[I][a] > 0.0:
+        cl = lin(dim, I - unit(dim, a), res)
+        cr = lin(dim, I, res)
+        tl, tr = mtype[cl], mtype[cr]
+        if tl == LIQUID and tr == LIQUID:
+            val = -ti.cast(q[cr] - q[cl], ti.f32)
+        elif tl == LIQUID:
+            val = ti.cast(q[cl], ti.f32) / _theta(0.5 - rho[cl], 0.5 - rho[cr], theta_min)
+        elif tr == LIQUID:
+            val = -ti.cast(q[cr], ti.f32) / _theta(0.5 - rho[cr], 0.5 - rho[cl], theta_min)
+    return val
+
+
+@ti.kernel
+def _displacement(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(),
+                  w: ti.types.ndarray(), q: ti.types.ndarray(), d: ti.types.ndarray(), res: ivec3, theta_min: ti.f32,
+                  cap: ti.f32):
+    """d ← −∇q on open faces touching liquid; each component clamped to ±cap. A closed face (a wall)
+    takes the next face's value where that points away from the wall: interpolated between 0 at
+    the wall and the next face, d would leave the particles pressed against a wall in place
+    (advection clamps overshooting particles there: at CFL 3 a dam break's floor row reached ρ ≈ 3)."""
+    for I in ti.grouped(d):
+        for a in ti.static(range(dim)):
+            val = 0.0
+            if face_exists(dim, I, a, res):
+                if _open(dim, ctype, I, a, res) and w[I][a] > 0.0:
+                    val = _dface(dim, mtype, ctype, rho, w, q, I, a, res, theta_min)
+                else:
+                    e = unit(dim, a)
+                    if I[a] < res[a] and mtype[lin(dim, I, res)] == LIQUID:          # liquid above the wall
+                        val = ti.max(_dface(dim, mtype, ctype, rho, w, q, I + e, a, res, theta_min), 0.0)
+                    elif I[a] >= 1 and mtype[lin(dim, I - e, res)] == LIQUID:        # liquid below it
+                        val = ti.min(_dface(dim, mtype, ctype, rho, w, q, I - e, a, res, theta_min), 0.0)
+            d[I][a] = ti.min(ti.max(val, -cap), cap)
+
+
+@ti.kernel
 def _max_divergence(dim: ti.template(), mtype: ti.types.ndarray(), ctype: ti.types.ndarray(),
                     w: ti.types.ndarray(), u: ti.types.ndarray(), res: ivec3) -> ti.f64:
     """max over liquid cells of |Σ_f ±w_f u_f| (= Δx·|div u|), closed faces counted as 0."""
@@ -280,6 +335,8 @@ class PressureSolver:
         self.V0: float | None = None
         self.y = 0.0
         self.last = dict(iters=0, residual=0.0, volume=0.0)
+        self._q_keep = None                      # q saved across the density correction's solve
+        self._levels_current = False             # the coarse levels hold the assembled A
 
     # -- volume ----------------------------------------------------------------------------------
     def volume(self) -> float:
@@ -342,6 +399,7 @@ class PressureSolver:
         """Build A and b on the finest level from the cell types and u*; return max|u*| on faces
         touching liquid. `jump`: the tension jump's coefficient (default self.jump)."""
         g = self.grid
+        self._levels_current = False
         _assemble(self.dim, g.ctype, g.rho, g.w, g.u, g.res3, self.params.theta_min, target * g.dx,
                   self.kappa, self.jump if jump is None else jump, self.mtype, self.diag, self.wlo, self.b, self._umax)
         return float(self._umax.to_numpy()[0])
@@ -361,6 +419,30 @@ class PressureSolver:
                 self.kappa, jump)
         self.last.update(iters=iters, residual=res, target=c)
         return self.last
+
+    def density_displacement(self, strength: float, out) -> dict:
+        """Positional density correction: the particle displacement d (m, on faces, into `out`) with
+        div d = strength·max(ρ − 1 − deadband, 0) in liquid cells, d = −∇φ, φ = 0 at the free surface and no flux
+        through solids: the same matrix as the last projection (call after it), a new right-hand side.
+        FLIP packs particles into a dense skin under a free surface (ρ up to 1.14); the PI controller
+        reads that as lost volume (it counts min(ρ, 1)) and answers with a divergence that inflates the
+        whole body and feeds waves. Moving particles (not velocities) out of crowded cells removes the
+        cause (Kugelstadt et al. 2019 solve this Poisson problem for the density error)."""
+        g, prm = self.grid, self.params
+        bmax = float(_density_rhs(self.mtype, g.rho, self.b, g.nc, strength * g.dx, prm.density_deadband))
+        out_stats = dict(density_iters=0, density_excess=bmax / g.dx / max(strength, 1e-30))
+        if bmax <= 0.0 or self.last.get("volume_control") == "sealed":
+            out.fill(0.0)
+            return out_stats
+        if self._q_keep is None:
+            self._q_keep = ti.ndarray(ti.f64, g.nc)
+        self._q_keep.copy_from(self.q)                 # the projection's pressure stays readable
+        iters, _ = self.solve(prm.density_tol * bmax, levels_built=self._levels_current)
+        _displacement(self.dim, self.mtype, g.ctype, g.rho, g.w, self.q, out, g.res3, prm.theta_min,
+                      prm.density_max_shift * g.dx)
+        self.q.copy_from(self._q_keep)
+        out_stats["density_iters"] = iters
+        return out_stats
 
     def max_divergence(self) -> float:
         """max over liquid cells of Δx·|div u| (m/s), for tests and diagnostics."""
@@ -383,15 +465,17 @@ class PressureSolver:
         vcycle(self.dim, self.levels, (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), self._par,
                prm.mg_smooth, prm.mg_omega, prm.mg_coarse_smooth)
 
-    def solve(self, tol_abs: float) -> tuple[int, float]:
-        """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|)."""
+    def solve(self, tol_abs: float, levels_built: bool = False) -> tuple[int, float]:
+        """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|).
+        `levels_built`: the coarse levels already hold this A (a second right-hand side)."""
         g, nc, par, cg = self.grid, self.grid.nc, self._par(0), self.cg
-        built = []
+        built = [True] if levels_built else []
 
         def precond(r, r32, z):
-            if not built:  # the levels are built once per solve, and only if CG iterates
+            if not built:  # the levels are built once per A, and only if CG iterates
                 self._build_levels()
                 built.append(True)
+                self._levels_current = True
             self._vcycle()
             return float(_precond_dot(par, self.mx, z, r, nc, self.part))
 

@@ -23,7 +23,7 @@ from .sheets import Sheets
 from .shapes import union_sdf
 
 STAGES = ("emit", "sort", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "viscosity",
-          "tension", "pressure", "extrapolate", "g2p", "advect")
+          "tension", "pressure", "density", "extrapolate", "g2p", "advect")
 
 
 def grid_resolution(size, res: int) -> tuple[float, tuple[int, ...]]:
@@ -115,6 +115,7 @@ class Simulation:
         self._frame_dt_by = {}  # which limit set each substep of the current frame (stats)
         self._frame_vc = {}     # substeps per volume-controller state in the current frame (stats)
         self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
+        self._frame_density = []  # per substep: the density correction's iterations and max over-density
         self._held_on = False  # nozzles hold their mouth's faces in the viscous solve while they pour
         self.t = 0.0
         self.frame = 0
@@ -154,7 +155,7 @@ class Simulation:
         t_end = self.t + frame_dt
         n_sub, iters, self._frame_cfl = 0, 0, 0.0
         self._frame_visc = dict(visc_iters=0, visc_residual=0.0, visc_unconverged=0)
-        self._frame_dt_by, self._frame_vc = {}, {}
+        self._frame_dt_by, self._frame_vc, self._frame_density = {}, {}, []
         wall = time.perf_counter()
         while self.t < t_end - 1e-12 * max(1.0, t_end):
             remain = t_end - self.t
@@ -243,12 +244,21 @@ class Simulation:
         if self.stokes is None or not split:
             with self._stage("pressure"):                              # ghost fluid, solids, PI volume; the
                 self.pressure.project(dt, tension=not split)           # jump once per substep
+        shift = prm.pressure.density_correction > 0
+        if shift:
+            with self._stage("density"):                               # crowded cells give particles away
+                if self.stokes is not None and split:                  # (the projection's matrix; the
+                    self.pressure.assemble(dt, 0.0, 0.0)               # coupled solve builds none)
+                self._frame_density.append(self.pressure.density_displacement(
+                    prm.pressure.density_correction, g.uw))            # g.uw: P2G's weights, free now
         with self._stage("extrapolate"):
             extrapolate.extrapolate(g, prm.extrapolation_layers)       # §1.10
         with self._stage("g2p"):
             transfer.g2p(p, g, prm.flip_alpha,                         # Eq. 16 (PIC-er at a tense surface)
                          prm.surface_tension.flip_alpha_surface if self.tension is not None else None)
         with self._stage("advect"):
+            if shift:
+                advection.shift(p, g, g.uw)
             advection.advect(p, g, dt)                                 # RK2, push out of solids
             left = self.bubbles.rise(p, g, dt)                         # §12: slip up, leave at the surface
             self._dead += left
@@ -350,6 +360,9 @@ class Simulation:
             "dt_limit": max(self._frame_dt_by, key=self._frame_dt_by.get) if self._frame_dt_by else "none",
             "dt_limits": dict(self._frame_dt_by),
             "volume_control": dict(self._frame_vc),
+            **({"density_iters": sum(d["density_iters"] for d in self._frame_density),
+                "density_excess": max(d["density_excess"] for d in self._frame_density)}
+               if self._frame_density else {}),
             **(self._frame_visc if self.viscous else {}),
         }
 

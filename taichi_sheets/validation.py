@@ -35,7 +35,8 @@ def dam_break_front(cells_per_a: int, T_values=(1.0, 1.5, 2.0, 2.5, 3.0), dim: i
         x = sim.p.numpy()["x"]
         Z.append((float(x[:, 0].max()) + 0.5 * sim.d0) / a)
     return dict(T=list(T_values), Z=Z, wall_s=wall, sim_s=sim.t, substeps=substeps, particles=sim.p.n,
-                cells=list(sim.cells), cells_per_a=cells_per_a, mass=sim.p.total_mass(), mass0=None)
+                cells=list(sim.cells), cells_per_a=cells_per_a, mass=sim.p.total_mass(), mass0=None,
+                volume_change=sim.pressure.volume() / sim.pressure.V0 - 1.0)
 
 
 def front_errors(result: dict) -> dict:

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sheets.config import SolverParams
+from taichi_sheets.config import SolverParams, apply_overrides
 from taichi_sheets.scene import LiquidBody, Nozzle, Scene
 from taichi_sheets.scenes import load_scene
 from taichi_sheets.shapes import Box, Sphere
@@ -103,30 +103,36 @@ def test_a_pulsed_nozzle_beats_and_releases_the_beats_volume():
         with pytest.raises(Exception, match=next(iter(bad)) + ".*valid range"):
             Nozzle((0.1, 0.6), (2.0, 0.0), 0.05, **bad)
 
-def test_dam_break_front_matches_reference_and_leads_experiment():
-    r = dam_break_front(16)
+@pytest.mark.parametrize("cfl", [1.0, 2.0])
+def test_dam_break_front_matches_reference_and_leads_experiment(cfl):
+    """At T = 3 the liquid's volume (Σ min(ρ, 1)) has drifted by −0.09 % at CFL 1 and −0.76 % at CFL 2
+    (−1.0 % and −2.4 % before the density correction; CFL 3 still loses 6 %: see `density_correction`)."""
+    r = dam_break_front(16, params=SolverParams(cfl=cfl))
     e = front_errors(r)
-    print("dam break Z", r["Z"], "vs SPH", e["z_ref"], "errors", e["err_ref"], "vs experiment", e["dev_exp"])
+    print("dam break Z", r["Z"], "vs SPH", e["z_ref"], "errors", e["err_ref"], "vs experiment", e["dev_exp"],
+          "volume", r["volume_change"])
     assert max(abs(v) for v in e["err_ref"]) <= 0.05
     assert min(e["dev_exp"]) > 0.0  # frictionless solvers run ahead of Martin & Moyce
+    assert abs(r["volume_change"]) <= (0.003 if cfl == 1.0 else 0.012), r["volume_change"]
 
 
 def test_a_standing_wave_sloshes_at_the_linear_theory_period():
     """The gravest sloshing mode of a 10 cm tank of water 3 cm deep, 4 mm high (a/H = 0.13), 32 cells
-    along it: ω² = gk·tanh(kH) (period 0.417 s). Measured: period 1.2 % long (−10 % at 16 cells), the
-    particle reader sees the 4.00 mm it was given as 3.97 mm, the first half period's kinetic energy 0.96× the
-    wave's ¼ρga²LW. The solver ADDS energy to a calm wave: the last half period's kinetic energy is 1.34× the
-    first's over 1.5 periods, and the interior's density falls from 1 to 0.935 (the PI volume controller
-    inflates the liquid: Σ min(ρ, 1) reads FLIP's particle noise as lost volume); 1.10× with no controller,
-    which then lets 3.3 % of the volume go; 1.27× without the position correction, 1.25× at FLIP α = 0.9.
-    The bound guards today's value, the physics wants ≤ 1 (water's ν takes 0.2 % a second off this mode).
-    That is what keeps the drop's pool moving."""
+    along it: ω² = gk·tanh(kH) (period 0.417 s). Measured: period 1.6 % long, the particle reader sees the
+    4.00 mm it was given as 3.97 mm, the first half period's kinetic energy 0.95× the wave's ¼ρga²LW. The
+    solver ADDS energy to a calm wave: the last half period's kinetic energy is 1.16× the first's over 1.5
+    periods (other density-correction settings 1.14–1.24: the measure is noisy at ±0.05). It was 1.34× before
+    the density correction, when the interior's density fell from 1 to 0.935 (the PI volume controller read
+    FLIP's dense skin under the surface, counted as min(ρ, 1), as lost volume and inflated the liquid);
+    1.10× with no controller, which then let 3.3 % of the volume go. The volume now changes by −0.11 %
+    (−1.2 % before). The physics wants ≤ 1 (water's ν takes 0.2 % a second off this mode)."""
     r = standing_wave(32, periods=1.5)
     print({k: v for k, v in r.items() if k not in ("t", "a", "ke")})
     assert abs(r["amplitude_read_m"] / r["amplitude_m"] - 1.0) < 0.02, r
     assert abs(r["period_error"]) <= 0.03, r
     assert 0.75 <= r["ke_first_half_j"] / r["wave_energy_j"] <= 1.1, r
-    assert r["energy_ratio"] <= 1.5, r
+    assert r["energy_ratio"] <= 1.3, r
+    assert abs(r["volume_change"]) <= 0.005, r
 
 
 def test_same_seed_reproduces_bit_for_bit():
@@ -148,3 +154,39 @@ def test_absurd_speed_is_a_blow_up_with_a_hint():
     sim.p.load(d)
     with pytest.raises(SimulationError, match="NaN"):
         sim.step(0.02)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("strength", [1.0, 0.0])
+def test_a_crowded_block_of_particles_spreads_back_to_rest_density(dim, strength):
+    """The density correction (pressure.density_correction): a resting pool without gravity whose middle is
+    squeezed to 0.8 of its width on every axis (ρ ≈ 1.56 in 2D, 1.95 in 3D) spreads back to ρ ≤ 1 + 3 % within
+    12 substeps, by moving particles only: every velocity stays exactly 0 (the volume controller and surface
+    tension are off, so no pressure acts), mass is untouched, and Σ min(ρ, 1) returns to its start. Off (strength 0) the clump stays."""
+    L = 0.1
+    box = Box((0.0,) * dim, (L,) * (dim - 1) + (0.5 * L,))
+    prm = apply_overrides(SolverParams(), {"gravity": "0", "pressure.volume_correction": "false",
+                                           "pressure.density_correction": str(strength), "sheets.enabled": "false",
+                                           "correction.enabled": "false", "surface_tension.enabled": "false"})
+    sim = Simulation(Scene("squeezed", dim, (L,) * dim, liquids=[LiquidBody(box)]), prm, res=16)
+    x = sim.p.x.to_numpy()[: sim.p.n]
+    c = np.array([0.5 * L] * (dim - 1) + [0.25 * L])
+    inner = np.all(np.abs(x - c) < 0.15 * L, axis=1)
+    x[inner] = c + 0.8 * (x[inner] - c)
+    sim.p.x.from_numpy(np.concatenate([x, sim.p.x.to_numpy()[sim.p.n:]]))
+    m0 = sim.p.numpy()["m"].sum()
+    sim.substep(1e-3)
+    V0, peak0 = sim.pressure.volume(), float(sim.grid.rho.to_numpy().max())
+    for _ in range(11):
+        sim.substep(1e-3)
+    sim.substep(1e-3)
+    peak, V = float(sim.grid.rho.to_numpy().max()), sim.pressure.volume()
+    d = sim.p.numpy()
+    print(dim, strength, "peak density", peak0, "->", peak, "volume", V0, "->", V)
+    assert peak0 > 1.4
+    assert np.all(d["v"] == 0.0) and d["m"].sum() == m0
+    if strength > 0:
+        assert peak <= 1.03, peak  # measured 1.0055 (2D), 1.0098 (3D)
+        assert abs(V / (0.5 * L ** dim) - 1.0) < 0.005, V  # the pool's volume again: −0.12 %, −0.10 % (was −4 %, −1.7 %)
+    else:
+        assert peak > 1.4
