@@ -8,9 +8,10 @@ the acceptance test measures it. θ_f = φ_i/(φ_i − φ_j) from the density le
 liquid's edge reads ρ = ½), clamped below by θ_min (Gibou et al. 2002; Enright et al. 2003).
 
 The preconditioner follows McAdams et al. 2010: a coarse cell is air if any child is, else liquid if
-any child is, else solid; trilinear prolongation and its scaled transpose; damped Jacobi smoothing
-with equal sweeps before and after, so the V-cycle is a fixed symmetric operator, as CG requires.
-All levels live in one flat array (per-level offsets), so kernels compile once, not per level.
+any child is, else solid; trilinear prolongation and its scaled transpose; red-black Gauss–Seidel
+smoothing (red-black before, black-red after; damped Jacobi as McAdams on request), so the V-cycle is
+a fixed symmetric operator, as CG requires. All levels live in one flat array (per-level offsets), so
+kernels compile once, not per level; the V-cycle visits only the rows that hold liquid.
 """
 
 import math
@@ -21,7 +22,7 @@ import taichi as ti
 from .funcs import block_total, face_exists, inside, ivec3, lin, ncells, unit, unlin
 from .grid import AIR, LIQUID, SOLID
 from .linsolve import PCG
-from .linsolve.multigrid import vcycle
+from .linsolve.multigrid import ActiveRows, vcycle
 
 BLOCK = 1024
 PARALLEL_CELLS = 60_000  # below this a level's loops run serially (CPU)
@@ -321,6 +322,7 @@ class PressureSolver:
         self.mx = ti.ndarray(ti.f32, total)      # V-cycle solution / correction
         self.mb = ti.ndarray(ti.f32, total)      # V-cycle right-hand side
         self.mr = ti.ndarray(ti.f32, total)      # V-cycle residual
+        self.rows = ActiveRows(self.levels)      # per level, the rows the V-cycle visits
         # CG on the finest level; its f32 residual copy is the V-cycle's input (mb's level 0)
         self.cg = PCG(nc, r32=self.mb, parallel=self._par(0))
         self.q = self.cg.q                       # pressure unknown q = p·dt/(ρΔx), m/s
@@ -453,17 +455,23 @@ class PressureSolver:
     def _build_levels(self):
         for (of, rf), (oc, rc) in zip(self.levels[:-1], self.levels[1:]):
             _mg_coarsen(self.dim, of, rf, oc, rc, self.mtype, self.diag, self.wlo)
+        self.rows.build(self.mtype, self.mx, self.mr)
 
     def _par(self, level) -> bool:
-        """Parallel loops pay ~0.1 ms to start on the CPU; small levels run faster serially."""
+        """Parallel loops pay ~0.1 ms to start on the CPU; small levels run faster serially (CG's vectors
+        span the whole grid; a V-cycle visits only the rows that hold liquid)."""
         off, res = self.levels[level]
         return self.atomic_backend or int(np.prod(res)) >= PARALLEL_CELLS
+
+    def _par_rows(self, level) -> bool:
+        off, res = self.levels[level]
+        return self.atomic_backend or self.rows.n[level] * int(res[0]) >= PARALLEL_CELLS
 
     def _vcycle(self):
         """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle (or one Jacobi step)."""
         prm = self.params
-        vcycle(self.dim, self.levels, (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), self._par,
-               prm.mg_smooth, prm.mg_omega, prm.mg_coarse_smooth)
+        vcycle(self.dim, self.levels, (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), self._par_rows,
+               prm.mg_smooth, prm.mg_omega, prm.mg_coarse_smooth, self.rows, prm.mg_smoother == "gauss-seidel")
 
     def solve(self, tol_abs: float, levels_built: bool = False) -> tuple[int, float]:
         """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|).

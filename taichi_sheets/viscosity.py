@@ -28,7 +28,7 @@ from .funcs import block_total, depth, inside, ivec3, lin, ncells, unit, unlin
 from .particles import LIQUID_MASK, LIQUID_SHIFT
 from .linsolve import PCG, jacobi
 from .linsolve.cg import BLOCK
-from .linsolve.multigrid import hierarchy, vcycle
+from .linsolve.multigrid import ActiveRows, hierarchy, vcycle
 
 MIN_DIAG = 1e-12  # faces whose row is this close to zero touch no liquid: not unknowns
 
@@ -566,6 +566,7 @@ class ViscositySolver:
             lv, off = hierarchy(list(self.resf[:self.dim]), off, dim=self.dim)
             self.mg_levels.append(lv)
         self.mg_offs = tuple(lv[0][0] for lv in self.mg_levels) + (0,) * (3 - self.dim)
+        self.mg_rows = [ActiveRows(lv) for lv in self.mg_levels]  # the rows each V-cycle visits
         self.mg_mtype = ti.ndarray(ti.i32, off)
         self.mg_diag = ti.ndarray(ti.f32, off)
         self.mg_wlo = ti.Vector.ndarray(self.dim, ti.f32, off)
@@ -670,6 +671,8 @@ class ViscositySolver:
                 for (of, rf), (oc, rc) in zip(lv[:-1], lv[1:]):
                     _mg_coarsen(dim, of, rf, oc, rc, self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_mass,
                                 self.mg_extra)
+            for rows in self.mg_rows:
+                rows.build(self.mg_mtype, self.mg_x, self.mg_r)
         arrays = (self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_x, self.mg_b, self.mg_r)
 
         # the flat range [lo, hi) of face entries f·dim + a that holds the box: CG's vector updates visit only it
@@ -687,8 +690,8 @@ class ViscositySolver:
             if prm.preconditioner == "jacobi":
                 return jacobi(True, r, self.diag, z, self.n, cg.part, span)
             _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
-            for lv in self.mg_levels:
-                vcycle(dim, lv, arrays, lambda l, lv=lv: int(np.prod(lv[l][1])) >= 60_000, 2, 0.67, 30)
+            for lv, rows in zip(self.mg_levels, self.mg_rows):
+                vcycle(dim, lv, arrays, lambda l, lv=lv: int(np.prod(lv[l][1])) >= 60_000, 2, 0.67, 30, rows)
             return float(_from_mg(dim, self.mg_x, self.mg_offs, self.resf, self.mg_mtype, r, z, cg.part))
 
         tol = prm.tol * max(umax, 1e-6)

@@ -4,9 +4,14 @@ solve's preconditioner, SPEC §14).
 A level is a box of cells at offset `off` of `res` cells; its operator is a (2d + 1)-point stencil,
     (A x)_c = diag_c·x_c − Σ_a (wlo_c[a]·x_{c−e_a} + wlo_{c+e_a}[a]·x_{c+e_a}),
 over the cells typed LIQUID (the unknowns; others hold 0). Restriction is the scaled transpose of
-trilinear prolongation, smoothing damped Jacobi with equal sweeps before and after, so a V-cycle is a
-fixed symmetric operator, as CG requires (McAdams et al. 2010). All levels live in one flat array, so
-kernels compile once, not per level. The caller builds each level's types and stencil.
+trilinear prolongation, smoothing damped Jacobi (McAdams et al. 2010) or red-black Gauss–Seidel, with
+equal sweeps before and after (Gauss–Seidel: red then black before, black then red after), so a V-cycle
+is a fixed symmetric operator, as CG requires. All levels live in one flat array, so kernels compile
+once, not per level. The caller builds each level's types and stencil.
+
+The loops run over x-rows (parallel over rows, serial along x): a cell's coordinates then come from
+its row, not from integer divisions of its flat index (those divisions were most of a pass's cost),
+and only the rows that hold unknowns are visited (`ActiveRows`).
 """
 import taichi as ti
 
@@ -16,8 +21,19 @@ LIQUID = 1  # grid.LIQUID: the unknowns
 
 
 @ti.func
-def _apply(dim: ti.template(), off, res, diag: ti.template(), wlo: ti.template(), x: ti.template(), c):
-    I = unlin(dim, c, res)
+def _row_cell(dim: ti.template(), res, row):
+    """Cell coordinates of x = 0 in row `row` of a level (rows are numbered y fastest, then z)."""
+    I = ti.Vector([0] * dim)
+    if ti.static(dim == 2):
+        I[1] = row
+    if ti.static(dim == 3):
+        I[1] = row % res[1]
+        I[2] = row // res[1]
+    return I
+
+
+@ti.func
+def _apply_at(dim: ti.template(), off, res, diag: ti.template(), wlo: ti.template(), x: ti.template(), c, I):
     y = diag[off + c] * x[off + c]
     stride = 1
     for a in ti.static(range(dim)):
@@ -30,81 +46,152 @@ def _apply(dim: ti.template(), off, res, diag: ti.template(), wlo: ti.template()
 
 
 @ti.func
-def _residual(dim: ti.template(), par: ti.template(), off, res, mtype: ti.template(), diag: ti.template(),
-              wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template()):
-    ti.loop_config(serialize=not par)
-    for c in range(ncells(dim, res)):
-        r[off + c] = 0.0
-        if mtype[off + c] == LIQUID:
-            r[off + c] = b[off + c] - _apply(dim, off, res, diag, wlo, x, c)
+def _apply(dim: ti.template(), off, res, diag: ti.template(), wlo: ti.template(), x: ti.template(), c):
+    return _apply_at(dim, off, res, diag, wlo, x, c, unlin(dim, c, res))
 
 
 @ti.func
-def _jacobi(dim: ti.template(), par: ti.template(), off, res, mtype: ti.template(), diag: ti.template(),
-            x: ti.template(), r: ti.template(), omega, from_zero: ti.template()):
+def _residual(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, off, res,
+              mtype: ti.template(), diag: ti.template(), wlo: ti.template(), x: ti.template(), b: ti.template(),
+              r: ti.template()):
+    ti.loop_config(serialize=not par)
+    for k in range(nrow):
+        row = rows[roff + k]
+        I = _row_cell(dim, res, row)
+        for i in range(res[0]):
+            I[0] = i
+            c = row * res[0] + i
+            v = 0.0
+            if mtype[off + c] == LIQUID:
+                v = b[off + c] - _apply_at(dim, off, res, diag, wlo, x, c, I)
+            r[off + c] = v
+
+
+@ti.func
+def _jacobi(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, off, res,
+            mtype: ti.template(), diag: ti.template(), x: ti.template(), r: ti.template(), omega,
+            from_zero: ti.template()):
     """x ← x + ω·r/diag (from_zero: x ← ω·r/diag, r holding b)."""
     ti.loop_config(serialize=not par)
-    for c in range(ncells(dim, res)):
-        i = off + c
-        if mtype[i] == LIQUID:
-            base = 0.0
-            if ti.static(not from_zero):
-                base = x[i]
-            x[i] = base + omega * r[i] / diag[i]
-        else:
-            x[i] = 0.0
+    for k in range(nrow):
+        row = rows[roff + k]
+        for j in range(res[0]):
+            i = off + row * res[0] + j
+            if mtype[i] == LIQUID:
+                base = 0.0
+                if ti.static(not from_zero):
+                    base = x[i]
+                x[i] = base + omega * r[i] / diag[i]
+            else:
+                x[i] = 0.0
+
+
+@ti.func
+def _gs_colour(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, off, res,
+               mtype: ti.template(), diag: ti.template(), wlo: ti.template(), x: ti.template(), b: ti.template(),
+               colour: ti.template(), from_zero: ti.template()):
+    """One colour of a red-black Gauss–Seidel sweep: x_c ← (b_c + Σ w x_nb)/diag_c on the cells with
+    (Σ I) % 2 == colour (their neighbours are all of the other colour, so the update is in place and
+    race-free). from_zero: the other colour is taken as 0 and set to 0 (a sweep from x = 0)."""
+    ti.loop_config(serialize=not par)
+    for k in range(nrow):
+        row = rows[roff + k]
+        I = _row_cell(dim, res, row)
+        s = 0
+        for a in ti.static(range(1, dim)):
+            s += I[a]
+        for i in range(res[0]):
+            I[0] = i
+            c = row * res[0] + i
+            if (s + i) % 2 == colour:
+                v = 0.0
+                if mtype[off + c] == LIQUID:
+                    v = b[off + c]
+                    if ti.static(not from_zero):
+                        v += diag[off + c] * x[off + c] - _apply_at(dim, off, res, diag, wlo, x, c, I)
+                    v /= diag[off + c]
+                x[off + c] = v
+            elif ti.static(from_zero):
+                x[off + c] = 0.0
+
+
+@ti.func
+def _smooth(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, gs: ti.template(),
+            nu: ti.template(), off, res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+            x: ti.template(), b: ti.template(), r: ti.template(), omega, from_zero: ti.template(),
+            reverse: ti.template()):
+    """ν sweeps: damped Jacobi, or red-black Gauss–Seidel (red then black; `reverse`: black then red,
+    the adjoint, so that pre- and post-smoothing together keep the V-cycle symmetric)."""
+    if ti.static(gs):
+        for k in ti.static(range(nu)):
+            _gs_colour(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, ti.static(1 if reverse else 0),
+                       ti.static(from_zero and k == 0))
+            _gs_colour(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, ti.static(0 if reverse else 1),
+                       False)
+    else:
+        for k in ti.static(range(nu)):
+            if ti.static(from_zero and k == 0):
+                _jacobi(dim, par, rows, roff, nrow, off, res, mtype, diag, x, b, omega, True)
+            else:
+                _residual(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, r)
+                _jacobi(dim, par, rows, roff, nrow, off, res, mtype, diag, x, r, omega, False)
 
 
 @ti.kernel
-def _mg_down(dim: ti.template(), par: ti.template(), nu: ti.template(), off: ti.i32, res: ivec3, offc: ti.i32,
+def _mg_down(dim: ti.template(), par: ti.template(), gs: ti.template(), nu: ti.template(), rows: ti.types.ndarray(),
+             roff: ti.i32, nrow: ti.i32, roffc: ti.i32, nrowc: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32,
              resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
              x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32):
-    """Pre-smooth ν damped-Jacobi sweeps from x = 0, then restrict the residual to the coarse level's b."""
-    _jacobi(dim, par, off, res, mtype, diag, x, b, omega, True)
-    for _ in ti.static(range(nu - 1)):
-        _residual(dim, par, off, res, mtype, diag, wlo, x, b, r)
-        _jacobi(dim, par, off, res, mtype, diag, x, r, omega, False)
-    _residual(dim, par, off, res, mtype, diag, wlo, x, b, r)
+    """Pre-smooth ν sweeps from x = 0, then restrict the residual to the coarse level's b."""
+    _smooth(dim, par, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, True, False)
+    _residual(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, r)
     ti.loop_config(serialize=not par)
-    for c in range(ncells(dim, resc)):
-        J = unlin(dim, c, resc)
-        s = 0.0
-        if mtype[offc + c] == LIQUID:
-            for o in ti.static(ti.grouped(ti.ndrange(*([4] * dim)))):
-                I = 2 * J + o - 1
-                wgt = 1.0
-                for a in ti.static(range(dim)):
-                    wgt *= 0.75 if (o[a] == 1 or o[a] == 2) else 0.25
-                if inside(dim, I, res):
-                    s += wgt * r[off + lin(dim, I, res)]
-        b[offc + c] = scale * s
+    for k in range(nrowc):
+        row = rows[roffc + k]
+        J = _row_cell(dim, resc, row)
+        for j in range(resc[0]):
+            J[0] = j
+            c = row * resc[0] + j
+            s = 0.0
+            if mtype[offc + c] == LIQUID:
+                for o in ti.static(ti.grouped(ti.ndrange(*([4] * dim)))):
+                    I = 2 * J + o - 1
+                    wgt = 1.0
+                    for a in ti.static(range(dim)):
+                        wgt *= 0.75 if (o[a] == 1 or o[a] == 2) else 0.25
+                    if inside(dim, I, res):
+                        s += wgt * r[off + lin(dim, I, res)]
+            b[offc + c] = scale * s
 
 
 @ti.kernel
-def _mg_up(dim: ti.template(), par: ti.template(), nu: ti.template(), off: ti.i32, res: ivec3, offc: ti.i32,
-           resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
-           x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32):
+def _mg_up(dim: ti.template(), par: ti.template(), gs: ti.template(), nu: ti.template(), rows: ti.types.ndarray(),
+           roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(),
+           diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(),
+           r: ti.types.ndarray(), omega: ti.f32):
     """Add the trilinearly prolonged coarse correction, then post-smooth ν sweeps."""
     ti.loop_config(serialize=not par)
-    for c in range(ncells(dim, res)):
-        if mtype[off + c] == LIQUID:
-            I = unlin(dim, c, res)
-            s = 0.0
-            for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
-                J = I // 2
-                wgt = 1.0
-                for a in ti.static(range(dim)):
-                    if ti.static(o[a] == 1):
-                        J[a] += 1 if I[a] % 2 == 1 else -1
-                        wgt *= 0.25
-                    else:
-                        wgt *= 0.75
-                if inside(dim, J, resc):
-                    s += wgt * x[offc + lin(dim, J, resc)]
-            x[off + c] += s
-    for _ in ti.static(range(nu)):
-        _residual(dim, par, off, res, mtype, diag, wlo, x, b, r)
-        _jacobi(dim, par, off, res, mtype, diag, x, r, omega, False)
+    for k in range(nrow):
+        row = rows[roff + k]
+        I = _row_cell(dim, res, row)
+        for i in range(res[0]):
+            I[0] = i
+            c = row * res[0] + i
+            if mtype[off + c] == LIQUID:
+                s = 0.0
+                for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+                    J = I // 2
+                    wgt = 1.0
+                    for a in ti.static(range(dim)):
+                        if ti.static(o[a] == 1):
+                            J[a] += 1 if I[a] % 2 == 1 else -1
+                            wgt *= 0.25
+                        else:
+                            wgt *= 0.75
+                    if inside(dim, J, resc):
+                        s += wgt * x[offc + lin(dim, J, resc)]
+                x[off + c] += s
+    _smooth(dim, par, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, False, True)
 
 
 @ti.kernel
@@ -129,25 +216,68 @@ def _mg_coarsest(dim: ti.template(), off: ti.i32, res: ivec3, mtype: ti.types.nd
                 x[i] = 0.0
 
 
+@ti.kernel
+def _collect_rows(off: ti.i32, nrows: ti.i32, nx: ti.i32, mtype: ti.types.ndarray(), rows: ti.types.ndarray(),
+                  roff: ti.i32, count: ti.types.ndarray(), level: ti.i32):
+    """List, in order, the x-rows of one level that hold an unknown (serial: a few thousand rows)."""
+    count[level] = 0
+    ti.loop_config(serialize=True)
+    for row in range(nrows):
+        hit = 0
+        for i in range(nx):
+            if mtype[off + row * nx + i] == LIQUID:
+                hit = 1
+        if hit == 1:
+            j = count[level]
+            rows[roff + j] = row
+            count[level] = j + 1
 
 
-def vcycle(dim: int, levels, arrays, par, nu: int, omega: float, coarse_sweeps: int) -> None:
+class ActiveRows:
+    """Per level, the x-rows that hold unknowns: a V-cycle visits only them. The rows left out must
+    hold x = r = 0 (prolongation and restriction read them), which `build` arranges by clearing the
+    V-cycle's x and r, so build once per operator, after its levels are typed."""
+
+    def __init__(self, levels):
+        self.levels = levels
+        self.offs, total = [], 0
+        for off, res in levels:
+            self.offs.append(total)
+            total += int(res[1]) * int(res[2])
+        self.rows = ti.ndarray(ti.i32, max(total, 1))
+        self.count = ti.ndarray(ti.i32, len(levels))
+        self.n = [0] * len(levels)
+
+    def build(self, mtype, x, r) -> None:
+        for l, (off, res) in enumerate(self.levels):
+            _collect_rows(off, int(res[1]) * int(res[2]), int(res[0]), mtype, self.rows, self.offs[l], self.count, l)
+        self.n = [int(v) for v in self.count.to_numpy()]
+        x.fill(0.0)
+        r.fill(0.0)
+
+
+def vcycle(dim: int, levels, arrays, par, nu: int, omega: float, coarse_sweeps: int, active: ActiveRows,
+           gs: bool = False) -> None:
     """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle over `levels` [(offset, res3), ...]
     (one Jacobi step when there is a single level). `arrays` = (mtype, diag, wlo, mx, mb, mr);
-    `par(level)` says whether that level's loops run in parallel."""
+    `par(level)` says whether that level's loops run in parallel; `active`: the levels' rows that hold
+    unknowns (built for this operator); `gs`: red-black Gauss–Seidel smoothing (ω unused), else
+    damped Jacobi."""
     L, scale = len(levels), 4.0 / 2 ** dim
     if L == 1:
         off, res = levels[0]
         _mg_coarsest(dim, off, res, *arrays, 1.0, 1)
         return
+    rows, ro, nr = active.rows, active.offs, active.n
     for l in range(L - 1):
         (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_down(dim, par(l), nu, of, rf, oc, rc, *arrays, omega, scale)
+        _mg_down(dim, par(l), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc, *arrays,
+                 omega, scale)
     off, res = levels[-1]
     _mg_coarsest(dim, off, res, *arrays, omega, coarse_sweeps)
     for l in range(L - 2, -1, -1):
         (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_up(dim, par(l), nu, of, rf, oc, rc, *arrays, omega)
+        _mg_up(dim, par(l), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
 
 
 def hierarchy(res, offset: int = 0, max_levels: int = 12, dim: int = 3) -> tuple[list, int]:
