@@ -173,9 +173,10 @@ class ViscosityParams(_Switch):
                           "and viscosity in one SPD solve (Larionov et al. 2017), which balances the surface's "
                           "normal stress −p + 2μ∂u_n/∂n = σκ as one condition")
     preconditioner: str = param("jacobi", choices=("jacobi", "multigrid"),
-                                doc="CG preconditioner: the diagonal, or a V-cycle per velocity component (1.6x "
-                                "fewer iterations on a 3D honey blob but 2x slower there; 1.4-1.8x faster on "
-                                "the 2D film and rotation cases)")
+                                doc="CG preconditioner: the diagonal, or a Gauss-Seidel V-cycle per velocity "
+                                "component (3D honey blob at 48: 27/33 iterations vs 80/146 at 10/150 Pa·s, 1.3x "
+                                "slower at 10 Pa·s, as fast at 150; 1.4-1.8x faster on the 2D film and rotation cases "
+                                "with Jacobi smoothing)")
 
 
 @dataclass(frozen=True)

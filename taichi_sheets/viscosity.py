@@ -691,7 +691,8 @@ class ViscositySolver:
                 return jacobi(True, r, self.diag, z, self.n, cg.part, span)
             _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
             for lv, rows in zip(self.mg_levels, self.mg_rows):
-                vcycle(dim, lv, arrays, lambda l, lv=lv: int(np.prod(lv[l][1])) >= 60_000, 2, 0.67, 30, rows)
+                vcycle(dim, lv, arrays, lambda l, lv=lv, rows=rows: rows.n[l] * int(lv[l][1][0]) >= 60_000, 2, 0.67,
+                       30, rows, gs=True)
             return float(_from_mg(dim, self.mg_x, self.mg_offs, self.resf, self.mg_mtype, r, z, cg.part))
 
         tol = prm.tol * max(umax, 1e-6)
