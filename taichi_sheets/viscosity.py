@@ -537,6 +537,7 @@ class ViscositySolver:
 
     def __init__(self, grid, params, atomic_backend: bool = False):
         self.grid, self.params, self.dim = grid, params, grid.dim
+        self.atomic = atomic_backend  # a GPU: the V-cycle runs one thread per cell
         res = grid.res3
         self.resf = tuple(r + 1 for r in grid.res) + (1,) * (3 - grid.dim)
         ncf = int(np.prod(self.resf))
@@ -692,7 +693,7 @@ class ViscositySolver:
             _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
             for lv, rows in zip(self.mg_levels, self.mg_rows):
                 vcycle(dim, lv, arrays, lambda l, lv=lv, rows=rows: rows.n[l] * int(lv[l][1][0]) >= 60_000, 2, 0.67,
-                       30, rows, gs=True)
+                       30, rows, gs=True, flat=self.atomic)
             return float(_from_mg(dim, self.mg_x, self.mg_offs, self.resf, self.mg_mtype, r, z, cg.part))
 
         tol = prm.tol * max(umax, 1e-6)

@@ -113,3 +113,38 @@ def test_particle_density_reads_one_inside_and_half_at_a_flat_surface(dim):
     top = away & (xs[:, 1] > scene.params["depth"] - 0.5 * sim.d0 - 1e-6)
     assert np.allclose(rho[deep], 1.0, atol=1e-5)
     assert 0.5 < rho[top].mean() < 0.75  # the top layer sees about half a kernel of neighbours
+
+
+@pytest.mark.parametrize("smoother", ["gauss-seidel", "jacobi"])
+def test_vcycle_is_symmetric_and_its_gpu_loop_matches_the_cpu_one(smoother):
+    """CG needs a symmetric preconditioner: u·M v = v·M u for the V-cycle M (Gauss–Seidel sweeps red then
+    black before the coarse correction, black then red after; red then black after as well breaks it:
+    1.5e-2 relative, measured; symmetric: 4e-8). The per-cell (GPU) loop and the per-row (CPU) loop give
+    the same M bit for bit."""
+    prm = SolverParams(pressure=PressureParams(mg_smoother=smoother))
+    sim = Simulation(load_scene("crown", 3), prm, res=32)
+    for _ in range(3):
+        sim.substep(sim.dt_limit())
+    pr = sim.pressure
+    pr.assemble(sim.last_dt, 0.0, 0.0)
+    pr._build_levels()
+    nc = sim.grid.nc
+    liquid = pr.mtype.to_numpy()[:nc] == 1
+    rng = np.random.default_rng(1)
+
+    def M(vec, flat=False):
+        mb = pr.mb.to_numpy()
+        mb[:nc] = np.where(liquid, vec, 0.0)
+        pr.mb.from_numpy(mb)
+        pr.atomic_backend = flat
+        pr._vcycle()
+        pr.atomic_backend = False
+        return pr.mx.to_numpy()[:nc].astype(np.float64)
+
+    u, v = (rng.normal(size=nc) * liquid for _ in range(2))
+    Mu, Mv = M(u), M(v)
+    asym = abs(u @ Mv - v @ Mu) / abs(u @ Mv)
+    print(smoother, "liquid cells", int(liquid.sum()), "relative asymmetry", asym, "u·Mu", u @ Mu)
+    assert asym < 1e-5, asym
+    assert u @ Mu > 0
+    assert np.array_equal(M(u, flat=True), Mu)

@@ -162,7 +162,8 @@ def test_a_crowded_block_of_particles_spreads_back_to_rest_density(dim, strength
     """The density correction (pressure.density_correction): a resting pool without gravity whose middle is
     squeezed to 0.8 of its width on every axis (ρ ≈ 1.56 in 2D, 1.95 in 3D) spreads back to ρ ≤ 1 + 3 % within
     12 substeps, by moving particles only: every velocity stays exactly 0 (the volume controller and surface
-    tension are off, so no pressure acts), mass is untouched, and Σ min(ρ, 1) returns to its start. Off (strength 0) the clump stays."""
+    tension are off, so no pressure acts), mass is untouched, and Σ min(ρ, 1) returns to its start. Off
+    (strength 0) the clump stays."""
     L = 0.1
     box = Box((0.0,) * dim, (L,) * (dim - 1) + (0.5 * L,))
     prm = apply_overrides(SolverParams(), {"gravity": "0", "pressure.volume_correction": "false",
@@ -187,6 +188,7 @@ def test_a_crowded_block_of_particles_spreads_back_to_rest_density(dim, strength
     assert np.all(d["v"] == 0.0) and d["m"].sum() == m0
     if strength > 0:
         assert peak <= 1.03, peak  # measured 1.0055 (2D), 1.0098 (3D)
-        assert abs(V / (0.5 * L ** dim) - 1.0) < 0.005, V  # the pool's volume again: −0.12 %, −0.10 % (was −4 %, −1.7 %)
+        # the pool's volume again: −0.12 %, −0.10 % (was −4 %, −1.7 % squeezed)
+        assert abs(V / (0.5 * L ** dim) - 1.0) < 0.005, V
     else:
         assert peak > 1.4

@@ -50,148 +50,176 @@ def _apply(dim: ti.template(), off, res, diag: ti.template(), wlo: ti.template()
     return _apply_at(dim, off, res, diag, wlo, x, c, unlin(dim, c, res))
 
 
+# Each pass is a body over one cell (row, i) and one of two loops: over rows in parallel, x serial
+# (CPU: no divisions per cell), or flat over every cell of the listed rows (`flat`, for GPUs, whose
+# threads would otherwise number the rows, a few hundred).
 @ti.func
-def _residual(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, off, res,
-              mtype: ti.template(), diag: ti.template(), wlo: ti.template(), x: ti.template(), b: ti.template(),
-              r: ti.template()):
-    ti.loop_config(serialize=not par)
-    for k in range(nrow):
-        row = rows[roff + k]
-        I = _row_cell(dim, res, row)
-        for i in range(res[0]):
-            I[0] = i
-            c = row * res[0] + i
-            v = 0.0
-            if mtype[off + c] == LIQUID:
-                v = b[off + c] - _apply_at(dim, off, res, diag, wlo, x, c, I)
-            r[off + c] = v
+def _residual_at(dim: ti.template(), off, res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+                 x: ti.template(), b: ti.template(), r: ti.template(), row, I):
+    c = row * res[0] + I[0]
+    v = 0.0
+    if mtype[off + c] == LIQUID:
+        v = b[off + c] - _apply_at(dim, off, res, diag, wlo, x, c, I)
+    r[off + c] = v
 
 
 @ti.func
-def _jacobi(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, off, res,
-            mtype: ti.template(), diag: ti.template(), x: ti.template(), r: ti.template(), omega,
-            from_zero: ti.template()):
-    """x ← x + ω·r/diag (from_zero: x ← ω·r/diag, r holding b)."""
-    ti.loop_config(serialize=not par)
-    for k in range(nrow):
-        row = rows[roff + k]
-        for j in range(res[0]):
-            i = off + row * res[0] + j
-            if mtype[i] == LIQUID:
-                base = 0.0
-                if ti.static(not from_zero):
-                    base = x[i]
-                x[i] = base + omega * r[i] / diag[i]
-            else:
-                x[i] = 0.0
+def _jacobi_at(off, res, mtype: ti.template(), diag: ti.template(), x: ti.template(), r: ti.template(), omega,
+               from_zero: ti.template(), row, I):
+    i = off + row * res[0] + I[0]
+    if mtype[i] == LIQUID:
+        base = 0.0
+        if ti.static(not from_zero):
+            base = x[i]
+        x[i] = base + omega * r[i] / diag[i]
+    else:
+        x[i] = 0.0
 
 
 @ti.func
-def _gs_colour(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, off, res,
-               mtype: ti.template(), diag: ti.template(), wlo: ti.template(), x: ti.template(), b: ti.template(),
-               colour: ti.template(), from_zero: ti.template()):
+def _gs_at(dim: ti.template(), off, res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+           x: ti.template(), b: ti.template(), colour: ti.template(), from_zero: ti.template(), row, I):
     """One colour of a red-black Gauss–Seidel sweep: x_c ← (b_c + Σ w x_nb)/diag_c on the cells with
     (Σ I) % 2 == colour (their neighbours are all of the other colour, so the update is in place and
     race-free). from_zero: the other colour is taken as 0 and set to 0 (a sweep from x = 0)."""
-    ti.loop_config(serialize=not par)
-    for k in range(nrow):
-        row = rows[roff + k]
-        I = _row_cell(dim, res, row)
-        s = 0
-        for a in ti.static(range(1, dim)):
-            s += I[a]
-        for i in range(res[0]):
-            I[0] = i
-            c = row * res[0] + i
-            if (s + i) % 2 == colour:
-                v = 0.0
-                if mtype[off + c] == LIQUID:
-                    v = b[off + c]
-                    if ti.static(not from_zero):
-                        v += diag[off + c] * x[off + c] - _apply_at(dim, off, res, diag, wlo, x, c, I)
-                    v /= diag[off + c]
-                x[off + c] = v
-            elif ti.static(from_zero):
-                x[off + c] = 0.0
+    c = row * res[0] + I[0]
+    p = 0
+    for a in ti.static(range(dim)):
+        p += I[a]
+    if p % 2 == colour:
+        v = 0.0
+        if mtype[off + c] == LIQUID:
+            v = b[off + c]
+            if ti.static(not from_zero):
+                v += diag[off + c] * x[off + c] - _apply_at(dim, off, res, diag, wlo, x, c, I)
+            v /= diag[off + c]
+        x[off + c] = v
+    elif ti.static(from_zero):
+        x[off + c] = 0.0
 
 
 @ti.func
-def _smooth(dim: ti.template(), par: ti.template(), rows: ti.template(), roff, nrow, gs: ti.template(),
-            nu: ti.template(), off, res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
-            x: ti.template(), b: ti.template(), r: ti.template(), omega, from_zero: ti.template(),
+def _restrict_at(dim: ti.template(), off, res, offc, resc, mtype: ti.template(), b: ti.template(),
+                 r: ti.template(), scale, row, J):
+    c = row * resc[0] + J[0]
+    s = 0.0
+    if mtype[offc + c] == LIQUID:
+        for o in ti.static(ti.grouped(ti.ndrange(*([4] * dim)))):
+            I = 2 * J + o - 1
+            wgt = 1.0
+            for a in ti.static(range(dim)):
+                wgt *= 0.75 if (o[a] == 1 or o[a] == 2) else 0.25
+            if inside(dim, I, res):
+                s += wgt * r[off + lin(dim, I, res)]
+    b[offc + c] = scale * s
+
+
+@ti.func
+def _prolong_at(dim: ti.template(), off, res, offc, resc, mtype: ti.template(), x: ti.template(), row, I):
+    c = row * res[0] + I[0]
+    if mtype[off + c] == LIQUID:
+        s = 0.0
+        for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+            J = I // 2
+            wgt = 1.0
+            for a in ti.static(range(dim)):
+                if ti.static(o[a] == 1):
+                    J[a] += 1 if I[a] % 2 == 1 else -1
+                    wgt *= 0.25
+                else:
+                    wgt *= 0.75
+            if inside(dim, J, resc):
+                s += wgt * x[offc + lin(dim, J, resc)]
+        x[off + c] += s
+
+
+@ti.func
+def _pass(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.template(), roff, nrow, res,
+          kind: ti.template(), off, offc, resc, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+          x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, opt: ti.template(),
+          from_zero: ti.template()):
+    """One loop over the listed rows of a level (`res`) running the body `kind`: 0 residual, 1 Jacobi,
+    2 Gauss–Seidel of colour `opt`, 3 restriction to the coarse level, 4 prolongation from it."""
+    if ti.static(flat):
+        ti.loop_config(serialize=not par)
+        for k in range(nrow * res[0]):
+            row = rows[roff + k // res[0]]
+            I = _row_cell(dim, res, row)
+            I[0] = k % res[0]
+            _body(dim, kind, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega, scale, opt, from_zero, row, I)
+    else:
+        ti.loop_config(serialize=not par)
+        for k in range(nrow):
+            row = rows[roff + k]
+            I = _row_cell(dim, res, row)
+            for i in range(res[0]):
+                I[0] = i
+                _body(dim, kind, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega, scale, opt, from_zero,
+                      row, I)
+
+
+@ti.func
+def _body(dim: ti.template(), kind: ti.template(), off, res, offc, resc, mtype: ti.template(), diag: ti.template(),
+          wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, opt: ti.template(),
+          from_zero: ti.template(), row, I):
+    if ti.static(kind == 0):
+        _residual_at(dim, off, res, mtype, diag, wlo, x, b, r, row, I)
+    elif ti.static(kind == 1):
+        if ti.static(from_zero):
+            _jacobi_at(off, res, mtype, diag, x, b, omega, True, row, I)
+        else:
+            _jacobi_at(off, res, mtype, diag, x, r, omega, False, row, I)
+    elif ti.static(kind == 2):
+        _gs_at(dim, off, res, mtype, diag, wlo, x, b, opt, from_zero, row, I)
+    elif ti.static(kind == 3):
+        _restrict_at(dim, offc, resc, off, res, mtype, b, r, scale, row, I)
+    else:
+        _prolong_at(dim, off, res, offc, resc, mtype, x, row, I)
+
+
+@ti.func
+def _smooth(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.template(), roff, nrow,
+            gs: ti.template(), nu: ti.template(), off, res, mtype: ti.template(), diag: ti.template(),
+            wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega, from_zero: ti.template(),
             reverse: ti.template()):
     """ν sweeps: damped Jacobi, or red-black Gauss–Seidel (red then black; `reverse`: black then red,
     the adjoint, so that pre- and post-smoothing together keep the V-cycle symmetric)."""
-    if ti.static(gs):
-        for k in ti.static(range(nu)):
-            _gs_colour(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, ti.static(1 if reverse else 0),
-                       ti.static(from_zero and k == 0))
-            _gs_colour(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, ti.static(0 if reverse else 1),
-                       False)
-    else:
-        for k in ti.static(range(nu)):
-            if ti.static(from_zero and k == 0):
-                _jacobi(dim, par, rows, roff, nrow, off, res, mtype, diag, x, b, omega, True)
-            else:
-                _residual(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, r)
-                _jacobi(dim, par, rows, roff, nrow, off, res, mtype, diag, x, r, omega, False)
+    for k in ti.static(range(nu)):
+        if ti.static(gs):
+            _pass(dim, par, flat, rows, roff, nrow, res, 2, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
+                  ti.static(1 if reverse else 0), ti.static(from_zero and k == 0))
+            _pass(dim, par, flat, rows, roff, nrow, res, 2, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
+                  ti.static(0 if reverse else 1), False)
+        else:
+            if ti.static(not (from_zero and k == 0)):
+                _pass(dim, par, flat, rows, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
+                      0, False)
+            _pass(dim, par, flat, rows, roff, nrow, res, 1, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0,
+                  ti.static(from_zero and k == 0))
 
 
 @ti.kernel
-def _mg_down(dim: ti.template(), par: ti.template(), gs: ti.template(), nu: ti.template(), rows: ti.types.ndarray(),
-             roff: ti.i32, nrow: ti.i32, roffc: ti.i32, nrowc: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32,
-             resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(),
-             x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32):
+def _mg_down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
+             rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, roffc: ti.i32, nrowc: ti.i32, off: ti.i32,
+             res: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
+             wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
+             omega: ti.f32, scale: ti.f32):
     """Pre-smooth ν sweeps from x = 0, then restrict the residual to the coarse level's b."""
-    _smooth(dim, par, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, True, False)
-    _residual(dim, par, rows, roff, nrow, off, res, mtype, diag, wlo, x, b, r)
-    ti.loop_config(serialize=not par)
-    for k in range(nrowc):
-        row = rows[roffc + k]
-        J = _row_cell(dim, resc, row)
-        for j in range(resc[0]):
-            J[0] = j
-            c = row * resc[0] + j
-            s = 0.0
-            if mtype[offc + c] == LIQUID:
-                for o in ti.static(ti.grouped(ti.ndrange(*([4] * dim)))):
-                    I = 2 * J + o - 1
-                    wgt = 1.0
-                    for a in ti.static(range(dim)):
-                        wgt *= 0.75 if (o[a] == 1 or o[a] == 2) else 0.25
-                    if inside(dim, I, res):
-                        s += wgt * r[off + lin(dim, I, res)]
-            b[offc + c] = scale * s
+    _smooth(dim, par, flat, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, True, False)
+    _pass(dim, par, flat, rows, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
+    # the restriction loops over the coarse level's rows (its body's `off`/`res` are the coarse ones)
+    _pass(dim, par, flat, rows, roffc, nrowc, resc, 3, offc, off, res, mtype, diag, wlo, x, b, r, omega, scale, 0,
+          False)
 
 
 @ti.kernel
-def _mg_up(dim: ti.template(), par: ti.template(), gs: ti.template(), nu: ti.template(), rows: ti.types.ndarray(),
-           roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(),
-           diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(),
-           r: ti.types.ndarray(), omega: ti.f32):
+def _mg_up(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
+           rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32, resc: ivec3,
+           mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
+           b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32):
     """Add the trilinearly prolonged coarse correction, then post-smooth ν sweeps."""
-    ti.loop_config(serialize=not par)
-    for k in range(nrow):
-        row = rows[roff + k]
-        I = _row_cell(dim, res, row)
-        for i in range(res[0]):
-            I[0] = i
-            c = row * res[0] + i
-            if mtype[off + c] == LIQUID:
-                s = 0.0
-                for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
-                    J = I // 2
-                    wgt = 1.0
-                    for a in ti.static(range(dim)):
-                        if ti.static(o[a] == 1):
-                            J[a] += 1 if I[a] % 2 == 1 else -1
-                            wgt *= 0.25
-                        else:
-                            wgt *= 0.75
-                    if inside(dim, J, resc):
-                        s += wgt * x[offc + lin(dim, J, resc)]
-                x[off + c] += s
-    _smooth(dim, par, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, False, True)
+    _pass(dim, par, flat, rows, roff, nrow, res, 4, off, offc, resc, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
+    _smooth(dim, par, flat, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, False, True)
 
 
 @ti.kernel
@@ -257,12 +285,12 @@ class ActiveRows:
 
 
 def vcycle(dim: int, levels, arrays, par, nu: int, omega: float, coarse_sweeps: int, active: ActiveRows,
-           gs: bool = False) -> None:
+           gs: bool = False, flat: bool = False) -> None:
     """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle over `levels` [(offset, res3), ...]
     (one Jacobi step when there is a single level). `arrays` = (mtype, diag, wlo, mx, mb, mr);
     `par(level)` says whether that level's loops run in parallel; `active`: the levels' rows that hold
     unknowns (built for this operator); `gs`: red-black Gauss–Seidel smoothing (ω unused), else
-    damped Jacobi."""
+    damped Jacobi; `flat`: one thread per cell (GPUs), not per row."""
     L, scale = len(levels), 4.0 / 2 ** dim
     if L == 1:
         off, res = levels[0]
@@ -271,13 +299,13 @@ def vcycle(dim: int, levels, arrays, par, nu: int, omega: float, coarse_sweeps: 
     rows, ro, nr = active.rows, active.offs, active.n
     for l in range(L - 1):
         (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_down(dim, par(l), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc, *arrays,
+        _mg_down(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc, *arrays,
                  omega, scale)
     off, res = levels[-1]
     _mg_coarsest(dim, off, res, *arrays, omega, coarse_sweeps)
     for l in range(L - 2, -1, -1):
         (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_up(dim, par(l), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
+        _mg_up(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
 
 
 def hierarchy(res, offset: int = 0, max_levels: int = 12, dim: int = 3) -> tuple[list, int]:
