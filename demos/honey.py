@@ -9,15 +9,14 @@ its own speed, Ω·R = U₁. The nozzle holds the liquid in its mouth (the rope 
 no-slip; surface tension is on too (grid Bond number ≈ 0.2) and its capillary limit sets the substep.
 At the default 48 cells across the 4.6 cm height the nozzle is 4.2 cells across.
 
-Draft: at these defaults the rope buckles by ~1 s and lays loops on its pile. `validation.coil_from_cache`
-on the particle cache reads the laying point turning from 1.25 s on (Ω = 10.5-12.3 rad/s, R = 3.6-3.7 mm,
-Ω·R/U₁ = 0.68 over 1.25-2 s, 1.08 over 1.75-2 s, about one turn by 2 s): a coil setting in, not shown steady
-(the open viscosity issue; an earlier setting went back to folding after 2 s, the pile filling the 2 cm domain
-by 3 s). Larionov et al. 2017 find decoupled schemes fail to coil; `--set viscosity.coupling=stokes` is the
+Draft: at these defaults the rope buckles by ~1 s and folds back and forth on its pile: it does not coil.
+`validation.coil_from_cache` on the particle cache (session 11, from frames 30 / 36 / 42 to 48): Ω = 9.2 / 7.3 /
+1.1 rad/s, R = 4 / 4 / 3 mm, U₁ = 0.045 / 0.052 / 0.038 m/s, Ω·R/U₁ = 0.79 / 0.54 / 0.10, 0.21 / 0.19 / 0.04 of a
+turn, `circling` False (the open viscosity issue; one earlier setting turned about once by 2 s, then folded). Larionov et al. 2017 find decoupled schemes fail to coil; `--set viscosity.coupling=stokes` is the
 coupled solve, but its Jacobi-preconditioned CG is ~20× slower here. Air is entrained where the rope folds onto
 the pile (`entrain`, a look parameter): ~130 bubbles of 0.4 mm by 2 s. The grid's capillary waves are
-overdamped (μ/√(ρσΔx) ≈ 180), so the scene lifts the capillary limit (`solver`); `run honey` takes 12 min 40 s
-here. A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and only piles up.
+overdamped (μ/√(ρσΔx) ≈ 180), so the scene lifts the capillary limit (`solver`); `run honey` takes 5 min 32 s
+here (2-core CPU, with pictures). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and only piles up.
 """
 import math
 
