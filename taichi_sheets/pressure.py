@@ -22,7 +22,7 @@ import taichi as ti
 from .funcs import block_total, face_exists, inside, ivec3, lin, ncells, unit, unlin
 from .grid import AIR, LIQUID, SOLID
 from .linsolve import PCG
-from .linsolve.multigrid import ActiveRows, vcycle
+from .linsolve.multigrid import ActiveRows, row_cell, vcycle
 
 BLOCK = 1024
 PARALLEL_CELLS = 60_000  # below this a level's loops run serially (CPU)
@@ -300,6 +300,52 @@ def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.typ
     return block_total(part, nb)
 
 
+@ti.kernel
+def _precond_dot_rows(dim: ti.template(), par: ti.template(), res: ivec3, mx: ti.types.ndarray(),
+                      z: ti.types.ndarray(), r: ti.types.ndarray(), rows: ti.types.ndarray(), nrow: ti.i32,
+                      part: ti.types.ndarray()) -> ti.f64:
+    """`_precond_dot` on the listed x-rows (partial sums per row, then in row order: deterministic)."""
+    ti.loop_config(serialize=not par)
+    for k in range(nrow):
+        base = rows[k] * res[0]
+        s = ti.cast(0.0, ti.f64)
+        for i in range(res[0]):
+            c = base + i
+            z[c] = ti.cast(mx[c], ti.f64)
+            s += r[c] * z[c]
+        part[k] = s
+    return block_total(part, nrow)
+
+
+@ti.kernel
+def _apply_dot_rows(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.types.ndarray(),
+                    diag: ti.types.ndarray(), wlo: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(),
+                    rows: ti.types.ndarray(), nrow: ti.i32, part: ti.types.ndarray()) -> ti.f64:
+    """`_apply_dot` on the listed x-rows, the cell coordinates from the row (no divisions)."""
+    ti.loop_config(serialize=not par)
+    for k in range(nrow):
+        row = rows[k]
+        I = row_cell(dim, res, row)
+        acc = ti.cast(0.0, ti.f64)
+        for i in range(res[0]):
+            I[0] = i
+            c = row * res[0] + i
+            y = ti.cast(0.0, ti.f64)
+            if mtype[c] == LIQUID:
+                y = ti.cast(diag[c], ti.f64) * s[c]
+                stride = 1
+                for a in ti.static(range(dim)):
+                    if I[a] >= 1:
+                        y -= ti.cast(wlo[c][a], ti.f64) * s[c - stride]
+                    if I[a] + 1 < res[a]:
+                        y -= ti.cast(wlo[c + stride][a], ti.f64) * s[c + stride]
+                    stride *= res[a]
+            As[c] = y
+            acc += s[c] * y
+        part[k] = acc
+    return block_total(part, nrow)
+
+
 class PressureSolver:
     def __init__(self, grid, params, atomic_backend: bool = False):
         self.grid, self.params = grid, params
@@ -339,6 +385,7 @@ class PressureSolver:
         self.last = dict(iters=0, residual=0.0, volume=0.0)
         self._q_keep = None                      # q saved across the density correction's solve
         self._levels_current = False             # the coarse levels hold the assembled A
+        self.part_rows = ti.ndarray(ti.f64, int(np.prod(grid.res[1:])) + 1)  # per-row partial sums
 
     # -- volume ----------------------------------------------------------------------------------
     def volume(self) -> float:
@@ -476,8 +523,26 @@ class PressureSolver:
 
     def solve(self, tol_abs: float, levels_built: bool = False) -> tuple[int, float]:
         """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|).
-        `levels_built`: the coarse levels already hold this A (a second right-hand side)."""
+        `levels_built`: the coarse levels already hold this A (a second right-hand side). On the CPU the
+        CG vectors too are visited only on the rows that hold liquid (a pool fills a few of a tall grid's)."""
         g, nc, par, cg = self.grid, self.grid.nc, self._par(0), self.cg
+        if not self.atomic_backend:
+            if not levels_built:
+                self._build_levels()
+                self._levels_current = True
+            rows, nrow, res = self.rows.rows, self.rows.n[0], g.res3
+            part = self.part_rows
+            parr = self._par_rows(0)
+
+            def precond(r, r32, z):
+                self._vcycle()
+                return float(_precond_dot_rows(self.dim, parr, res, self.mx, z, r, rows, nrow, part))
+
+            def apply(s, As):
+                return float(_apply_dot_rows(self.dim, parr, res, self.mtype, self.diag, self.wlo, s, As, rows, nrow,
+                                             part))
+
+            return cg.solve(apply, precond, tol_abs, self.params.max_iters, rows=(rows, nrow, int(res[0])))
         built = [True] if levels_built else []
 
         def precond(r, r32, z):

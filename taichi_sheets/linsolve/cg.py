@@ -65,6 +65,45 @@ def _direction(par: ti.template(), s: ti.types.ndarray(), z: ti.types.ndarray(),
         s[c] = z[c] + beta * s[c]
 
 
+@ti.func
+def _row_index(rows: ti.template(), nx, k):
+    return rows[k // nx] * nx + k % nx
+
+
+@ti.kernel
+def _start_rows(b: ti.types.ndarray(), q: ti.types.ndarray(), r: ti.types.ndarray(), r32: ti.types.ndarray(),
+                rows: ti.types.ndarray(), nrow: ti.i32, nx: ti.i32) -> ti.f64:
+    """`_start` on the cells of the listed x-rows only (q is cleared everywhere by the caller)."""
+    out = ti.cast(0.0, ti.f64)
+    for k in range(nrow * nx):
+        c = _row_index(rows, nx, k)
+        r[c] = b[c]
+        r32[c] = ti.cast(b[c], ti.f32)
+        ti.atomic_max(out, ti.abs(b[c]))
+    return out
+
+
+@ti.kernel
+def _step_rows(q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(),
+               r32: ti.types.ndarray(), alpha: ti.f64, rows: ti.types.ndarray(), nrow: ti.i32, nx: ti.i32) -> ti.f64:
+    out = ti.cast(0.0, ti.f64)
+    for k in range(nrow * nx):
+        c = _row_index(rows, nx, k)
+        q[c] += alpha * s[c]
+        r[c] -= alpha * As[c]
+        r32[c] = ti.cast(r[c], ti.f32)
+        ti.atomic_max(out, ti.abs(r[c]))
+    return out
+
+
+@ti.kernel
+def _direction_rows(s: ti.types.ndarray(), z: ti.types.ndarray(), beta: ti.f64, rows: ti.types.ndarray(),
+                    nrow: ti.i32, nx: ti.i32):
+    for k in range(nrow * nx):
+        c = _row_index(rows, nx, k)
+        s[c] = z[c] + beta * s[c]
+
+
 @ti.kernel
 def _jacobi(par: ti.template(), r: ti.types.ndarray(), diag: ti.types.ndarray(), z: ti.types.ndarray(),
             lo: ti.i32, hi: ti.i32, part: ti.types.ndarray()) -> ti.f64:
@@ -113,11 +152,16 @@ class PCG:
         self.r32 = r32 if r32 is not None else ti.ndarray(ti.f32, self.n)
         self._span = (0, self.n)
 
-    def solve(self, apply, precond, tol_abs: float, max_iters: int, x0=None, span=None):
+    def solve(self, apply, precond, tol_abs: float, max_iters: int, x0=None, span=None, rows=None):
         """Solve A q = b from q = 0 (or from the guess `x0`, an array of n entries) to max|r| ≤ tol_abs;
         return (iterations, max|r|). `span` (lo, hi): the vector updates visit only [lo, hi), which must
         hold every unknown (b, x0, A's output and the preconditioner's are 0 outside it; q, r, s, z are
-        zeroed when the span changes and stay 0 outside it): a pour's unknowns fill a few % of the grid."""
+        zeroed when the span changes and stay 0 outside it): a pour's unknowns fill a few % of the grid.
+        `rows` (array, count, nx): the updates visit only the cells of these x-rows, which hold every
+        unknown (from q = 0, which is cleared everywhere; `apply` and `precond` must visit them alone too:
+        r, s, z outside them are stale)."""
+        if rows is not None:
+            return self._solve_rows(apply, precond, tol_abs, max_iters, *rows)
         par = self.par
         lo, hi = span if span is not None else (0, self.n)
         if span is not None and self._span != (lo, hi):
@@ -143,5 +187,25 @@ class PCG:
                 break
             rho_new = precond(self.r, self.r32, self.z)
             _direction(par, self.s, self.z, rho_new / rho, lo, hi)
+            rho = rho_new
+        return it, rmax
+
+    def _solve_rows(self, apply, precond, tol_abs, max_iters, rows, nrow, nx):
+        self.q.fill(0.0)
+        rmax = float(_start_rows(self.b, self.q, self.r, self.r32, rows, nrow, nx))
+        if rmax <= tol_abs:
+            return 0, rmax
+        rho = precond(self.r, self.r32, self.z)
+        _direction_rows(self.s, self.z, 0.0, rows, nrow, nx)
+        it = 0
+        for it in range(1, max_iters + 1):
+            sAs = apply(self.s, self.As)
+            if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
+                break
+            rmax = float(_step_rows(self.q, self.r, self.s, self.As, self.r32, rho / sAs, rows, nrow, nx))
+            if rmax <= tol_abs:
+                break
+            rho_new = precond(self.r, self.r32, self.z)
+            _direction_rows(self.s, self.z, rho_new / rho, rows, nrow, nx)
             rho = rho_new
         return it, rmax

@@ -21,7 +21,7 @@ LIQUID = 1  # grid.LIQUID: the unknowns
 
 
 @ti.func
-def _row_cell(dim: ti.template(), res, row):
+def row_cell(dim: ti.template(), res, row):
     """Cell coordinates of x = 0 in row `row` of a level (rows are numbered y fastest, then z)."""
     I = ti.Vector([0] * dim)
     if ti.static(dim == 2):
@@ -144,14 +144,14 @@ def _pass(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.
         ti.loop_config(serialize=not par)
         for k in range(nrow * res[0]):
             row = rows[roff + k // res[0]]
-            I = _row_cell(dim, res, row)
+            I = row_cell(dim, res, row)
             I[0] = k % res[0]
             _body(dim, kind, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega, scale, opt, from_zero, row, I)
     else:
         ti.loop_config(serialize=not par)
         for k in range(nrow):
             row = rows[roff + k]
-            I = _row_cell(dim, res, row)
+            I = row_cell(dim, res, row)
             for i in range(res[0]):
                 I[0] = i
                 _body(dim, kind, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega, scale, opt, from_zero,
