@@ -273,6 +273,20 @@ def _precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndarray
     return block_total(part, nb)
 
 
+@ti.func
+def _stencil64(dim: ti.template(), res, diag: ti.template(), wlo: ti.template(), s: ti.template(), c, I):
+    """(A s)_c in f64 for the liquid cell c at I (the matrix in f32, as the V-cycle has it)."""
+    y = ti.cast(diag[c], ti.f64) * s[c]
+    stride = 1
+    for a in ti.static(range(dim)):
+        if I[a] >= 1:
+            y -= ti.cast(wlo[c][a], ti.f64) * s[c - stride]
+        if I[a] + 1 < res[a]:
+            y -= ti.cast(wlo[c + stride][a], ti.f64) * s[c + stride]
+        stride *= res[a]
+    return y
+
+
 @ti.kernel
 def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
                wlo: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(), nc: ti.i32,
@@ -285,15 +299,7 @@ def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.typ
         for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
             y = ti.cast(0.0, ti.f64)
             if mtype[c] == LIQUID:
-                I = unlin(dim, c, res)
-                y = ti.cast(diag[c], ti.f64) * s[c]
-                stride = 1
-                for a in ti.static(range(dim)):
-                    if I[a] >= 1:
-                        y -= ti.cast(wlo[c][a], ti.f64) * s[c - stride]
-                    if I[a] + 1 < res[a]:
-                        y -= ti.cast(wlo[c + stride][a], ti.f64) * s[c + stride]
-                    stride *= res[a]
+                y = _stencil64(dim, res, diag, wlo, s, c, unlin(dim, c, res))
             As[c] = y
             acc += s[c] * y
         part[blk] = acc
@@ -332,14 +338,7 @@ def _apply_dot_rows(dim: ti.template(), par: ti.template(), res: ivec3, mtype: t
             c = row * res[0] + i
             y = ti.cast(0.0, ti.f64)
             if mtype[c] == LIQUID:
-                y = ti.cast(diag[c], ti.f64) * s[c]
-                stride = 1
-                for a in ti.static(range(dim)):
-                    if I[a] >= 1:
-                        y -= ti.cast(wlo[c][a], ti.f64) * s[c - stride]
-                    if I[a] + 1 < res[a]:
-                        y -= ti.cast(wlo[c + stride][a], ti.f64) * s[c + stride]
-                    stride *= res[a]
+                y = _stencil64(dim, res, diag, wlo, s, c, I)
             As[c] = y
             acc += s[c] * y
         part[k] = acc

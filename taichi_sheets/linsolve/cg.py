@@ -43,6 +43,15 @@ def _start_from(par: ti.template(), b: ti.types.ndarray(), x0: ti.types.ndarray(
     return out
 
 
+@ti.func
+def _step_at(q: ti.template(), r: ti.template(), s: ti.template(), As: ti.template(), r32: ti.template(), alpha, c):
+    """q += α s, r −= α As (and r's f32 copy) at c; return |r_c|."""
+    q[c] += alpha * s[c]
+    r[c] -= alpha * As[c]
+    r32[c] = ti.cast(r[c], ti.f32)
+    return ti.abs(r[c])
+
+
 @ti.kernel
 def _step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray(),
           As: ti.types.ndarray(), r32: ti.types.ndarray(), alpha: ti.f64, lo: ti.i32, hi: ti.i32) -> ti.f64:
@@ -50,10 +59,7 @@ def _step(par: ti.template(), q: ti.types.ndarray(), r: ti.types.ndarray(), s: t
     out = ti.cast(0.0, ti.f64)
     ti.loop_config(serialize=not par)
     for c in range(lo, hi):
-        q[c] += alpha * s[c]
-        r[c] -= alpha * As[c]
-        r32[c] = ti.cast(r[c], ti.f32)
-        ti.atomic_max(out, ti.abs(r[c]))
+        ti.atomic_max(out, _step_at(q, r, s, As, r32, alpha, c))
     return out
 
 
@@ -88,11 +94,7 @@ def _step_rows(q: ti.types.ndarray(), r: ti.types.ndarray(), s: ti.types.ndarray
                r32: ti.types.ndarray(), alpha: ti.f64, rows: ti.types.ndarray(), nrow: ti.i32, nx: ti.i32) -> ti.f64:
     out = ti.cast(0.0, ti.f64)
     for k in range(nrow * nx):
-        c = _row_index(rows, nx, k)
-        q[c] += alpha * s[c]
-        r[c] -= alpha * As[c]
-        r32[c] = ti.cast(r[c], ti.f32)
-        ti.atomic_max(out, ti.abs(r[c]))
+        ti.atomic_max(out, _step_at(q, r, s, As, r32, alpha, _row_index(rows, nx, k)))
     return out
 
 
