@@ -162,52 +162,47 @@ class PCG:
         `rows` (array, count, nx): the updates visit only the cells of these x-rows, which hold every
         unknown (from q = 0, which is cleared everywhere; `apply` and `precond` must visit them alone too:
         r, s, z outside them are stale)."""
-        if rows is not None:
-            return self._solve_rows(apply, precond, tol_abs, max_iters, *rows)
         par = self.par
-        lo, hi = span if span is not None else (0, self.n)
-        if span is not None and self._span != (lo, hi):
-            for v in (self.q, self.r, self.s, self.z):
-                v.fill(0.0)
-        self._span = (lo, hi)
-        if x0 is None:
-            rmax = float(_start(par, self.b, self.q, self.r, self.r32, lo, hi))
+        if rows is not None:  # x0 unused: the row mode starts from q = 0
+            rw, nrow, nx = rows
+            self.q.fill(0.0)
+            rmax = float(_start_rows(self.b, self.q, self.r, self.r32, rw, nrow, nx))
+
+            def step(alpha):
+                return float(_step_rows(self.q, self.r, self.s, self.As, self.r32, alpha, rw, nrow, nx))
+
+            def direction(beta):
+                _direction_rows(self.s, self.z, beta, rw, nrow, nx)
         else:
-            apply(x0, self.As)
-            rmax = float(_start_from(par, self.b, x0, self.As, self.q, self.r, self.r32, lo, hi))
+            lo, hi = span if span is not None else (0, self.n)
+            if span is not None and self._span != (lo, hi):
+                for v in (self.q, self.r, self.s, self.z):
+                    v.fill(0.0)
+            self._span = (lo, hi)
+            if x0 is None:
+                rmax = float(_start(par, self.b, self.q, self.r, self.r32, lo, hi))
+            else:
+                apply(x0, self.As)
+                rmax = float(_start_from(par, self.b, x0, self.As, self.q, self.r, self.r32, lo, hi))
+
+            def step(alpha):
+                return float(_step(par, self.q, self.r, self.s, self.As, self.r32, alpha, lo, hi))
+
+            def direction(beta):
+                _direction(par, self.s, self.z, beta, lo, hi)
         if rmax <= tol_abs:
             return 0, rmax
         rho = precond(self.r, self.r32, self.z)
-        _direction(par, self.s, self.z, 0.0, lo, hi)
+        direction(0.0)
         it = 0
         for it in range(1, max_iters + 1):
             sAs = apply(self.s, self.As)
             if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
                 break  # converged to round-off (or lost positivity): keep the best iterate
-            rmax = float(_step(par, self.q, self.r, self.s, self.As, self.r32, rho / sAs, lo, hi))
+            rmax = step(rho / sAs)
             if rmax <= tol_abs:
                 break
             rho_new = precond(self.r, self.r32, self.z)
-            _direction(par, self.s, self.z, rho_new / rho, lo, hi)
-            rho = rho_new
-        return it, rmax
-
-    def _solve_rows(self, apply, precond, tol_abs, max_iters, rows, nrow, nx):
-        self.q.fill(0.0)
-        rmax = float(_start_rows(self.b, self.q, self.r, self.r32, rows, nrow, nx))
-        if rmax <= tol_abs:
-            return 0, rmax
-        rho = precond(self.r, self.r32, self.z)
-        _direction_rows(self.s, self.z, 0.0, rows, nrow, nx)
-        it = 0
-        for it in range(1, max_iters + 1):
-            sAs = apply(self.s, self.As)
-            if not (sAs > 0.0 and rho > 0.0) or not math.isfinite(sAs):
-                break
-            rmax = float(_step_rows(self.q, self.r, self.s, self.As, self.r32, rho / sAs, rows, nrow, nx))
-            if rmax <= tol_abs:
-                break
-            rho_new = precond(self.r, self.r32, self.z)
-            _direction_rows(self.s, self.z, rho_new / rho, rows, nrow, nx)
+            direction(rho_new / rho)
             rho = rho_new
         return it, rmax
