@@ -341,6 +341,87 @@ def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 16) -> dict:
     return res
 
 
+def adaptive(out: Path, res_cells: int, arch: str, frames: int | None = None, substeps: int = 8,
+             scene_name: str = "drop") -> dict:
+    """Adaptive sampling (SPEC §3) against none on one scene: both simulations step the same frames in
+    one process, then their substeps alternate (ABBA: both see the same machine). Reported: particles
+    per level, mass, the substep's stages, and how far the two surfaces are apart (mean distance of
+    each mesh's vertices to the other mesh, in Δx; the issue's bound is 0.5)."""
+    import trimesh
+
+    from .adaptive import unit_points
+    from .config import SolverParams, apply_overrides
+    from .scenes import load_scene
+    from .solver import Simulation
+    from .surface import Reconstructor
+    scene = load_scene(scene_name, 3)
+    base = apply_overrides(SolverParams(), scene.solver)
+    sims = {"off": Simulation(scene, base, res=res_cells),
+            "on": Simulation(scene, apply_overrides(base, {"adaptive.enabled": "true"}), res=res_cells)}
+    frames = int(frames if frames else scene.frames // 2)
+    m0 = {k: s.p.total_mass() for k, s in sims.items()}
+    n0 = sims["off"].p.n
+    wall = {k: 0.0 for k in sims}
+    stats = {}
+    for _ in range(frames):
+        for k, s in sims.items():
+            st = s.step(1.0 / scene.fps)
+            wall[k] += st["wall_s"]
+            stats[k] = st
+    dt = 0.5 * min(s.dt_limit() for s in sims.values())
+    rows = {k: [] for k in sims}
+    totals = {k: [] for k in sims}
+    for i in range(substeps):
+        for k in (("off", "on") if i % 2 == 0 else ("on", "off")):
+            t, r = _profiled_substeps(sims[k], dt, 1)
+            totals[k] += t
+            rows[k] += r
+    rec = Reconstructor(sims["off"].dx, sims["off"].grid.size)
+    meshes = {}
+    for k, s in sims.items():
+        d = s.particles_numpy()
+        x = unit_points(d["x"], d["level"], s.d0, 3)
+        meshes[k] = rec(x.astype(np.float32))[2]
+    rng = np.random.default_rng(0)
+
+    def mean_distance(a, b):  # vertices of a to b's surface, sampled ~20× finer than the field grid
+        from scipy.spatial import cKDTree
+        v = a.vertices[rng.choice(len(a.vertices), min(5000, len(a.vertices)), replace=False)]
+        h = rec.surf.h / 20.0
+        pts, _ = trimesh.sample.sample_surface(b, int(min(4e6, b.area / h ** 2)), seed=0)
+        return float(np.mean(cKDTree(pts).query(v)[0]))
+    dx = sims["off"].dx
+    dist = 0.5 * (mean_distance(meshes["off"], meshes["on"]) + mean_distance(meshes["on"], meshes["off"])) / dx
+    med = {k: float(np.median(v)) for k, v in totals.items()}
+    stages = {k: {st: float(np.median([r[st] for r in rows[k]])) for st in rows[k][0] if any(r[st] for r in rows[k])}
+              for k in sims}
+    res = {"benchmark": "adaptive_sampling", "machine": _machine(arch), "scene": scene_name,
+           "cells": list(sims["off"].cells), "time_s": sims["off"].t, "frames": frames,
+           "particles_start": n0, "particles": {k: s.p.n for k, s in sims.items()},
+           "per_level": stats["on"].get("n_per_level"), "mass_change": {k: s.p.total_mass() / m0[k] - 1 for k, s in sims.items()},
+           "volume": {k: stats[k]["volume"] for k in sims}, "frames_wall_s": wall,
+           "substep_median_s": med, "substep_all_s": totals, "stages_median_s": stages,
+           "speedup": med["off"] / med["on"], "particle_ratio": sims["off"].p.n / max(1, sims["on"].p.n),
+           "surface_mean_distance_dx": dist}
+    print(f"\nadaptive sampling: {scene_name} scene, {sims['off'].cells} cells, t = {sims['off'].t:.3f} s "
+          f"({frames} frames), backend {arch}")
+    print(f"  particles: {res['particles']['off']} without, {res['particles']['on']} with "
+          f"({res['particle_ratio']:.2f}x fewer); per level {res['per_level']}")
+    print(f"  mass change: {res['mass_change']['off']:.2e} / {res['mass_change']['on']:.2e}; frames' wall "
+          f"{wall['off']:.1f} / {wall['on']:.1f} s")
+    print(f"  substep median: {1000 * med['off']:.1f} / {1000 * med['on']:.1f} ms = {res['speedup']:.2f}x faster "
+          f"({substeps} substeps each, alternating)")
+    print(f"    {'stage':12s} {'without':>8s} {'with':>8s}")
+    for st in sorted(set(stages["off"]) | set(stages["on"]), key=lambda q: -stages["off"].get(q, 0.0)):
+        print(f"    {st:12s} {1000 * stages['off'].get(st, 0.0):8.1f} {1000 * stages['on'].get(st, 0.0):8.1f} ms")
+    print(f"  surfaces' mean distance: {dist:.3f} Δx")
+    out.mkdir(parents=True, exist_ok=True)
+    name = f"adaptive_{scene_name}_{res_cells}_{arch}.json"
+    (out / name).write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {out / name}")
+    return res
+
+
 def main(args) -> None:
     arch = backend.init(args.arch)
     out = Path(args.out)
@@ -354,6 +435,8 @@ def main(args) -> None:
         tension(out, args.quick, arch)
     elif args.what == "viscosity":
         viscosity(out, args.res, args.quick, arch)
+    elif args.what == "adaptive":
+        adaptive(out, args.res, arch, args.frames, scene_name=args.scene or "drop")
     elif args.what == "compare":
         from .abtest import compare
         compare(out, args.rev, args.res, args.substeps, scene_name=args.scene or "crown")

@@ -216,6 +216,27 @@ class SurfaceTensionParams(_Switch):
 
 
 @dataclass(frozen=True)
+class AdaptiveParams(Validated):
+    """Adaptive sampling (SPEC §3, Ando Alg. 2): merge particles deep in the liquid, split them near
+    its surface. Depths count cells to the nearest cell that is not liquid (air, solid, a wall)."""
+    prefix = "adaptive."
+    enabled: bool = param(False, choices=(True, False),
+                          doc="merge and split particles (scenes with deep liquid switch it on)")
+    level_max: int = param(0, 0, 64, doc="ℓ_max, the most base particles one may stand for (0: 8 in 3D, 4 in 2D)")
+    merge_depth: int = param(3, 2, 16, unit="cells", doc="particles merge where the nearest non-liquid cell is "
+                             "at least this far")
+    split_depth: int = param(1, 1, 15, unit="cells", doc="merged particles split where a non-liquid cell is at "
+                             "most this far (< merge_depth: the band between is the hysteresis)")
+    interval: int = param(1, 1, 1000, unit="substeps", doc="substeps from one resampling to the next")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.split_depth >= self.merge_depth:
+            raise ConfigError(f"adaptive.split_depth = {self.split_depth} is out of range: valid range "
+                              f"[1, adaptive.merge_depth - 1 = {self.merge_depth - 1}] cells")
+
+
+@dataclass(frozen=True)
 class SolverParams(Validated):
     """One FLIP/PIC liquid solver, SPEC §1; defaults are the paper's and the reference program's."""
     cfl: float = param(1.0, 0.0, 10.0, lo_open=True, unit="cells per substep",
@@ -235,6 +256,7 @@ class SolverParams(Validated):
     correction: CorrectionParams = field(default_factory=CorrectionParams)
     viscosity: ViscosityParams = field(default_factory=ViscosityParams)
     surface_tension: SurfaceTensionParams = field(default_factory=SurfaceTensionParams)
+    adaptive: AdaptiveParams = field(default_factory=AdaptiveParams)
 
 
 def parse_value(key: str, text: str, like: Any) -> Any:

@@ -80,6 +80,15 @@ def _place(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), 
         ax2[d] = ax[s]
 
 
+@ti.kernel
+def _cell_mass(m: ti.types.ndarray(), start: ti.types.ndarray(), nc: ti.i32, out: ti.types.ndarray()):
+    for c in range(nc):
+        s = 0.0
+        for i in range(start[c], start[c + 1]):
+            s += m[i]
+        out[c] = s
+
+
 class CellSort:
     def __init__(self, dim: int, res: tuple, dx: float):
         self.dim, self.dx = dim, dx
@@ -98,6 +107,11 @@ class CellSort:
             self.pcell = ti.ndarray(ti.i32, cap)
             self.rank = ti.ndarray(ti.i32, cap)
             self.src = ti.ndarray(ti.i32, cap)
+
+    def cell_mass(self, p, out) -> None:
+        """out[c] = Σ m over the particles binned in cell c (full-particle units): with adaptive
+        sampling a merged particle counts its level, where the particle count would count it once."""
+        _cell_mass(p.m, self.start, self.nc, out)
 
     def sort(self, p, dead: int = 0, drop: bool = True) -> None:
         """Reorder particles `p` into cell order, rebuild `start`, and drop the `dead` particles

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, backend, surface_tension, viscosity
+from .adaptive import unit_points
 from . import io as cache
 from .config import SolverParams, apply_overrides, check_value, parse_value, to_dict
 from .bubbles import BUBBLE
@@ -234,7 +235,9 @@ def run(s: RunSettings) -> Path:
             cache.write_ply(out / "particles" / cache.frame_name(sim.frame, "ply"), x, v, rad,
                             d["m"] * np.float32(sim.particle_mass_kg), d["flags"])
             if s.render or (s.mesh and scene.dim == 3):
-                pics.frame(x[~bub], out, sim.frame, render=s.render, mesh=s.mesh,  # the liquid's surface
+                liq = x[~bub] if sim.adaptive is None else \
+                    unit_points(x[~bub], d["level"][~bub], sim.d0, scene.dim)  # merged: as the ℓ they stand for
+                pics.frame(liq, out, sim.frame, render=s.render, mesh=s.mesh,  # the liquid's surface
                            bubbles=(x[bub], sim.bubbles.radius) if scene.dim == 3 and bub.any() else None)
             rows.append(st)
             cache.write_stats(out / "stats.jsonl", rows)

@@ -634,6 +634,7 @@ class Sheets:
         self.coarse_full = float(2 ** dim * k1.sum() ** dim)     # a full lattice's coarse sum
         self.coarse = ti.ndarray(ti.f32, grid.nc)   # coarse cell density (1 = full), see _coarse_density
         self.tmp = ti.ndarray(ti.f32, grid.nc)
+        self.cmass = ti.ndarray(ti.f32, grid.nc)    # particle mass per cell, for the coarse density of merged ones
         self.stats = ti.ndarray(ti.i32, 4)
         self.cap = 0
         self.cand = Particles(dim, 1024)      # candidates: x, v, m = priority, level = i, flags = j
@@ -661,7 +662,11 @@ class Sheets:
         self._ensure(p.capacity)
         g = self.grid
         a, b = (self.coarse, self.tmp) if self.dim == 3 else (self.tmp, self.coarse)  # the result in coarse
-        _coarse_density(self.dim, cells.count, g.res3, g.nc, 1.0 / self.coarse_full, a, b)
+        src = cells.count
+        if p.level_max > 1:  # merged particles (SPEC §3): mass, not count, or the deep zone reads thin
+            cells.cell_mass(p, self.cmass)
+            src = self.cmass
+        _coarse_density(self.dim, src, g.res3, g.nc, 1.0 / self.coarse_full, a, b)
         args = (self.dim, p.x, p.m, p.level, p.flags, p.stretch, p.axes, p.n, cells.start)
         _density(*args, self.coarse, g.res3, self.dx, self.h, 1.0 / self.full, self.prm.alpha_surface,
                  self.beta_thin, self.rho, self.nrm, self.near, self.near_d2, self.stats, self.mark,

@@ -9,7 +9,7 @@ import numpy as np
 import taichi as ti
 
 from . import advect as advection
-from . import backend, bubbles, extrapolate, forces, stokes, surface_tension, transfer, viscosity
+from . import adaptive, backend, bubbles, extrapolate, forces, stokes, surface_tension, transfer, viscosity
 from .config import SolverParams
 from .correction import Correction
 from .emitters import NozzleSource
@@ -22,7 +22,7 @@ from .scene import Scene
 from .sheets import Sheets
 from .shapes import union_sdf
 
-STAGES = ("emit", "sort", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "viscosity",
+STAGES = ("emit", "sort", "adaptive", "anisotropy", "sheets", "correction", "resort", "p2g", "classify", "forces", "viscosity",
           "tension", "pressure", "density", "extrapolate", "g2p", "advect")
 
 
@@ -88,6 +88,10 @@ class Simulation:
         for xb, _ in self.bubbles.positions(scene, self.rng):
             self.p.add(xb, np.zeros_like(xb), m=0.0, flags=bubbles.BUBBLE)
         self.cells_sort = CellSort(self.dim, self.cells, self.dx)
+        self.adaptive = None
+        if params.adaptive.enabled:                                  # SPEC §3, Ando Alg. 2
+            self.adaptive = adaptive.Adaptive(self.grid, params.adaptive, self.seed)
+            self.p.level_max = max(self.p.level_max, self.adaptive.lmax)  # kernels compile for merged ones
         self.atomic = backend.uses_atomics()
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
         self.sources = [NozzleSource(e, self.d0) for e in scene.emitters]
@@ -122,7 +126,7 @@ class Simulation:
         self.profile = False
         self.timers = {s: 0.0 for s in STAGES}
         self.counters = dict(substeps=0, emitted=0, bubbles_left=0, bubbles_entrained=0)
-        self._frame_counts = dict(n_inserted=0, n_removed=0)
+        self._frame_counts = dict(n_inserted=0, n_removed=0, n_merged=0, n_split=0)
         self._dead = 0  # particles flagged DEAD since the last sort (still in the arrays, no mass)
         self._frame_cfl = 0.0
         self._speed = self.p.speed_stats()[0]
@@ -212,13 +216,22 @@ class Simulation:
         with self._stage("sort"):
             self.cells_sort.sort(p, dead=self._dead)                   # §1.1 counting sort, shared
             self._dead = 0                                             # (drops last substep's removals)
+        if self.adaptive is not None:
+            with self._stage("adaptive"):                              # Alg. 2: merge deep, split near air
+                merged, split = self.adaptive.resample(p, self.cells_sort)
+                if merged or split:
+                    self.cells_sort.sort(p, dead=merged)               # drops the merged-away, bins the children
+                self._frame_counts["n_merged"] += merged
+                self._frame_counts["n_split"] += split
         n_sorted = p.n
         self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
         with self._stage("p2g"):                                       # Eq. 11 (+ Eq. 15 mass)
-            transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, moved=prm.correction.enabled,
-                         n_sorted=n_sorted)
+            transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, level_max=p.level_max,
+                         moved=prm.correction.enabled, n_sorted=n_sorted)
         with self._stage("classify"):
             classify(g, prm.alpha_liquid)                              # Eq. 15
+            if self.adaptive is not None:
+                self.adaptive.fill_deep(p)                             # merged particles' lumps out of ρ
         with self._stage("extrapolate"):
             extrapolate.extrapolate(g, 2)                              # defined Δu near the surface
             g.u_old.copy_from(g.u)
@@ -354,6 +367,7 @@ class Simulation:
             "n_thin": self.sheets.n_thin() if self.p.n and (self.params.sheets.enabled or
                                                            self.params.correction.enabled) else 0,
             **self._take_frame_counts(),
+            **({"n_per_level": self.adaptive.level_counts(self.p)} if self.adaptive is not None else {}),
             **({"n_bubbles": self.n_bubbles(), "n_bubbles_left": self.counters["bubbles_left"],
                   "n_bubbles_entrained": self.counters["bubbles_entrained"]}
                if self.bubbles.specs else {}),
@@ -372,7 +386,7 @@ class Simulation:
 
     def _take_frame_counts(self) -> dict:
         out = dict(self._frame_counts)
-        self._frame_counts = dict(n_inserted=0, n_removed=0)
+        self._frame_counts = dict(n_inserted=0, n_removed=0, n_merged=0, n_split=0)
         return out
 
     def particles_numpy(self) -> dict:
@@ -390,12 +404,19 @@ class Simulation:
                  substeps=np.int64(self.counters["substeps"]),
                  bubbles_entrained=np.int64(self.counters["bubbles_entrained"]),
                  bubbles_left=np.int64(self.counters["bubbles_left"]))
+        if self.adaptive is not None:  # its zones come from the last classification
+            d.update(adaptive_ctype=self.grid.ctype.to_numpy(), adaptive_steps=np.int64(self.adaptive.steps))
         if self.viscosity is not None:  # the viscous solve's warm start: a resumed run is the same run
             d.update(visc_prev=self.viscosity._prev.to_numpy(), visc_prev_dt=np.float64(self.viscosity._prev_dt))
         return d
 
     def load_state(self, d) -> None:
         self.p.load({k: d[f"p_{k}"] for k in ("x", "v", "m", "level", "flags", "stretch", "axes") if f"p_{k}" in d})
+        if self.adaptive is not None:
+            self.p.level_max = max(self.p.level_max, self.adaptive.lmax)
+            if "adaptive_ctype" in d:
+                self.grid.ctype.from_numpy(np.asarray(d["adaptive_ctype"], np.int32))
+                self.adaptive.steps = int(d["adaptive_steps"])
         self.t, self.frame, self._speed = float(d["t"]), int(d["frame"]), float(d["speed"])
         v0 = float(d["V0"])
         self.pressure.V0 = None if math.isnan(v0) else v0

@@ -34,42 +34,103 @@ def _acc_cell(arr: ti.template(), c, val, atomic: ti.template()):
 
 
 @ti.func
-def _scatter(dim: ti.template(), atomic: ti.template(), S: ti.template(), p, x: ti.template(), v: ti.template(), m: ti.template(),
-             lvl: ti.template(), dx, res, support, rho_scale, u: ti.template(), uw: ti.template(), cmass: ti.template(), rho: ti.template()):
-    xp, vp, mp = x[p], v[p], m[p]
-    # Eq. 11: support 1.4·Δx·ℓ^(1/d) (radius scales with the particle's level)
-    h = support * dx * ti.pow(ti.cast(lvl[p], ti.f32), 1.0 / dim)
+def _face(dim: ti.template(), atomic: ti.template(), a: ti.template(), I, g, vp, mp, h, dx, res,
+          u: ti.template(), uw: ti.template()):
+    ok = True
+    for b in ti.static(range(dim)):
+        if I[b] < 0 or I[b] > res[b] - 1 + (1 if b == a else 0):
+            ok = False
+    if ok:
+        r2 = ((I - g) * dx).norm_sqr()
+        if r2 < h * h:
+            wgt = mp * w_sharp(r2, h)
+            _acc_face(u, I, a, wgt * vp[a], atomic)
+            _acc_face(uw, I, a, wgt, atomic)
+
+
+@ti.func
+def _faces(dim: ti.template(), atomic: ti.template(), xp, vp, mp, h, dx, res, u: ti.template(),
+           uw: ti.template()):
+    """Eq. 11's sharp kernel of support h on the faces it reaches. Loops, not an unrolled stencil:
+    the unrolled 3D P2G (3·3³ face blocks and 2³·3³ density blocks) took 312 s to compile on a
+    fresh cache, these loops 4.8 s, for P2G 8 % slower (244 vs 226 ms, 439 k particles, 64³)."""
     hc = h / dx
     for a in ti.static(range(dim)):
         g = xp / dx - 0.5
         g[a] += 0.5
         lo = ti.Vector([0] * dim)
+        hi = ti.Vector([0] * dim)
         for b in ti.static(range(dim)):
             lo[b] = ti.cast(ti.ceil(g[b] - hc), ti.i32)
-        for o in ti.static(ti.grouped(ti.ndrange(*([S] * dim)))):
-            I = lo + o
-            ok = True
-            for b in ti.static(range(dim)):
-                if I[b] < 0 or I[b] > res[b] - 1 + (1 if b == a else 0):
-                    ok = False
-            if ok:
-                r2 = ((I - g) * dx).norm_sqr()
-                if r2 < h * h:
-                    wgt = mp * w_sharp(r2, h)
-                    _acc_face(u, I, a, wgt * vp[a], atomic)
-                    _acc_face(uw, I, a, wgt, atomic)
-    # Eq. 15 counts the mass inside each cell
-    I0 = ti.Vector([0] * dim)
+            hi[b] = ti.cast(ti.floor(g[b] + hc), ti.i32)
+        if ti.static(dim == 2):
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    _face(dim, atomic, a, ti.Vector([i, j]), g, vp, mp, h, dx, res, u, uw)
+        else:
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    for k in range(lo[2], hi[2] + 1):
+                        _face(dim, atomic, a, ti.Vector([i, j, k]), g, vp, mp, h, dx, res, u, uw)
+
+
+@ti.func
+def _spread_mass(dim: ti.template(), atomic: ti.template(), SC: ti.template(), xp, mp, r, dx, res,
+                 cmass: ti.template()):
+    """Eq. 15's cell mass of a merged particle, spread over the cube of half-width r around it
+    (overlap fractions per axis; mass beyond a wall stays in the wall's cell): a level-8 particle
+    holds a whole cell's mass, and a point deposit (or one over the cell-sized cube it stands for)
+    would leave cells between irregularly spaced merged particles nearly empty: air in the solve."""
+    base = ti.Vector([0] * dim)
     for b in ti.static(range(dim)):
-        I0[b] = ti.min(ti.max(ti.cast(ti.floor(xp[b] / dx), ti.i32), 0), res[b] - 1)
-    _acc_cell(cmass, lin(dim, I0, res), mp, atomic)
+        base[b] = ti.cast(ti.floor((xp[b] - r) / dx), ti.i32)
+    for o in range(SC ** dim):
+        I = base
+        wgt = mp
+        q = o
+        for b in ti.static(range(dim)):
+            I[b] += q % SC
+            q = q // SC
+            lo = ti.max(I[b] * dx, xp[b] - r)
+            hi = ti.min((I[b] + 1) * dx, xp[b] + r)
+            wgt *= ti.max(hi - lo, 0.0) / (2.0 * r)
+            I[b] = ti.min(ti.max(I[b], 0), res[b] - 1)
+        if wgt > 0.0:
+            _acc_cell(cmass, lin(dim, I, res), wgt, atomic)
+
+
+@ti.func
+def _scatter(dim: ti.template(), atomic: ti.template(), merged: ti.template(), SC: ti.template(),
+             p, x: ti.template(), v: ti.template(), m: ti.template(), lvl: ti.template(), dx, res, support,
+             rho_scale, u: ti.template(), uw: ti.template(), cmass: ti.template(), rho: ti.template()):
+    xp, vp, mp = x[p], v[p], m[p]
+    ell = 1
+    if ti.static(merged):  # adaptive sampling (SPEC §3): levels above 1
+        ell = lvl[p]
+    if ell <= 1:
+        _faces(dim, atomic, xp, vp, mp, support * dx, dx, res, u, uw)
+        I0 = ti.Vector([0] * dim)
+        for b in ti.static(range(dim)):
+            I0[b] = ti.min(ti.max(ti.cast(ti.floor(xp[b] / dx), ti.i32), 0), res[b] - 1)
+        _acc_cell(cmass, lin(dim, I0, res), mp, atomic)  # Eq. 15 counts the mass inside each cell
+    else:
+        # Eq. 11: support 1.4·Δx·ℓ^(1/d) (radius scales with the particle's level)
+        lf = ti.pow(ti.cast(ell, ti.f32), 1.0 / dim)
+        _faces(dim, atomic, xp, vp, mp, support * dx * lf, dx, res, u, uw)
+        _spread_mass(dim, atomic, SC, xp, mp, 0.5 * dx * lf, dx, res, cmass)
     # Density level set at cell centres: quadratic B-spline weights (separable, 3 cells per axis;
     # a full lattice sums to exactly N0, and a flat half-space reads exactly ½ at its edge, like the
-    # wider Eq. 12 kernel at a quarter of the cost). Mirror images across the domain walls make a
-    # wall read as liquid continuing, so a tank at rest keeps a flat, exact surface.
+    # wider Eq. 12 kernel at a quarter of the cost)
+    _bspline(dim, atomic, xp, mp * rho_scale, dx, res, rho)
+
+
+@ti.func
+def _bspline(dim: ti.template(), atomic: ti.template(), xp, mw, dx, res, rho: ti.template()):
+    """The density level set's quadratic B-spline of weight mw at xp; mirror images across the
+    domain walls make a wall read as liquid continuing, so a tank at rest keeps a flat, exact surface."""
     H = 1.5 * dx
     for mask in ti.static(range(2 ** dim)):
-        y = xp
+        y = ti.Vector([xp[b] for b in ti.static(range(dim))])
         use = True
         for b in ti.static(range(dim)):
             if ti.static((mask >> b) & 1):
@@ -84,14 +145,19 @@ def _scatter(dim: ti.template(), atomic: ti.template(), S: ti.template(), p, x: 
             g = y / dx - 0.5
             base = ti.cast(ti.floor(g + 0.5), ti.i32) - 1
             fx = g - base
-            wts = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
-            for o in ti.static(ti.grouped(ti.ndrange(*([3] * dim)))):
-                I = base + o
+            for o in range(3 ** dim):
+                I = base
+                wgt = mw
+                q = o
+                for b in ti.static(range(dim)):
+                    k = q % 3
+                    q = q // 3
+                    I[b] += k
+                    f = fx[b]
+                    wgt *= ti.select(k == 0, 0.5 * (1.5 - f) ** 2, ti.select(k == 1, 0.75 - (f - 1.0) ** 2,
+                                                                             0.5 * (f - 0.5) ** 2))
                 if inside(dim, I, res):
-                    wgt = 1.0
-                    for b in ti.static(range(dim)):
-                        wgt *= wts[o[b]][b]
-                    _acc_cell(rho, lin(dim, I, res), mp * rho_scale * wgt, atomic)
+                    _acc_cell(rho, lin(dim, I, res), wgt, atomic)
 
 
 @ti.kernel
@@ -105,14 +171,15 @@ def _clear(u: ti.types.ndarray(), uw: ti.types.ndarray(), cmass: ti.types.ndarra
 
 
 @ti.kernel
-def _p2g(dim: ti.template(), atomic: ti.template(), S: ti.template(), x: ti.types.ndarray(),
+def _p2g(dim: ti.template(), atomic: ti.template(), merged: ti.template(), SC: ti.template(),
+         x: ti.types.ndarray(),
          v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(), n: ti.i32,
          start: ti.types.ndarray(), res: ivec3, dx: ti.f32, support: ti.f32, rho_scale: ti.f32,
          slab: ti.i32, colour: ti.i32, ncol: ti.i32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
          cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
     if ti.static(atomic):
         for p in range(n):
-            _scatter(dim, atomic, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+            _scatter(dim, atomic, merged, SC, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
     else:
         nk = res[dim - 1]
         plane = ncells(dim, res) // nk
@@ -122,11 +189,12 @@ def _p2g(dim: ti.template(), atomic: ti.template(), S: ti.template(), x: ti.type
             c0 = s * slab * plane
             c1 = ti.min((s + 1) * slab, nk) * plane
             for p in range(start[c0], start[c1]):
-                _scatter(dim, atomic, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+                _scatter(dim, atomic, merged, SC, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
 
 
 @ti.kernel
-def _p2g_tail(dim: ti.template(), S: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+def _p2g_tail(dim: ti.template(), merged: ti.template(), SC: ti.template(), x: ti.types.ndarray(),
+              v: ti.types.ndarray(),
               m: ti.types.ndarray(), lvl: ti.types.ndarray(), n0: ti.i32, n: ti.i32, res: ivec3, dx: ti.f32,
               support: ti.f32, rho_scale: ti.f32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
               cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
@@ -134,7 +202,7 @@ def _p2g_tail(dim: ti.template(), S: ti.template(), x: ti.types.ndarray(), v: ti
     after both colours, so it races with nothing."""
     ti.loop_config(serialize=True)
     for p in range(n0, n):
-        _scatter(dim, False, S, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+        _scatter(dim, False, merged, SC, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
 
 
 @ti.kernel
@@ -178,6 +246,11 @@ def stencil(support: float, level_max: int, dim: int) -> int:
     return int(math.floor(2.0 * support * level_max ** (1.0 / dim))) + 1
 
 
+def spread_cells(level_max: int, dim: int) -> int:
+    """Cells per axis the cube of a merged particle's mass (side 2r, r = ½Δx·ℓ^(1/d)) can touch."""
+    return 2 * int(math.ceil(0.5 * level_max ** (1.0 / dim) - 1e-6)) + 1
+
+
 def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved: bool = False,
         n_sorted: int | None = None) -> None:
     """Eq. 11 on every face, cell masses (Eq. 15) and the density level set; faces left without a
@@ -189,7 +262,8 @@ def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved:
     so the slabs widen by a cell on each side: the sheet stage then needs no second sort."""
     dim = grid.dim
     n_sorted = p.n if n_sorted is None else n_sorted
-    S = stencil(support, level_max, dim)
+    S, merged = stencil(support, level_max, dim), level_max > 1
+    SC = spread_cells(level_max, dim)
     reach = max(STENCIL_REACH, (S + 1) // 2) + (1 if moved else 0)
     # slabs of one colour lie (ncol − 1)·slab ≥ 2·reach cells apart, so they never write the same
     # entry. Moved particles reach a cell further: three colours of narrower slabs then keep
@@ -201,12 +275,12 @@ def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved:
             1.0 / 2 ** dim, slab)  # N0 = 2^d particles per full cell
     outs = (grid.u, grid.uw, grid.cmass, grid.rho)
     if atomic:
-        _p2g(dim, True, S, *args, -1, 1, *outs)
+        _p2g(dim, True, merged, SC, *args, -1, 1, *outs)
     else:
         for colour in range(ncol):
-            _p2g(dim, False, S, *args, colour, ncol, *outs)
+            _p2g(dim, False, merged, SC, *args, colour, ncol, *outs)
         if p.n > n_sorted:
-            _p2g_tail(dim, S, p.x, p.v, p.m, p.level, n_sorted, p.n, grid.res3, grid.dx, support, 1.0 / 2 ** dim,
+            _p2g_tail(dim, merged, SC, p.x, p.v, p.m, p.level, n_sorted, p.n, grid.res3, grid.dx, support, 1.0 / 2 ** dim,
                       *outs)
     _finish(dim, grid.u, grid.uw, grid.w, grid.valid)
 

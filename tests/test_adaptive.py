@@ -1,0 +1,162 @@
+"""Adaptive sampling (Ando Alg. 2, SPEC §3): merge deep, split near the surface."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_sheets import transfer
+from taichi_sheets.adaptive import unit_points
+from taichi_sheets.config import SolverParams, apply_overrides
+from taichi_sheets.grid import AIR, LIQUID, Grid
+from taichi_sheets.neighbors import CellSort
+from taichi_sheets.particles import Particles
+from taichi_sheets.scene import LiquidBody, Scene
+from taichi_sheets.scenes import load_scene
+from taichi_sheets.shapes import Box
+from taichi_sheets.solver import Simulation
+
+ON = {"adaptive.enabled": "true"}
+
+
+def _totals(sim):
+    d = sim.p.numpy()
+    m = d["m"].astype(np.float64)
+    return dict(mass=m.sum(), momentum=(m[:, None] * d["v"]).sum(0), centre=(m[:, None] * d["x"]).sum(0) / m.sum(),
+                level=int(d["level"][m > 0].sum()), n=len(m), speed=float((m * np.linalg.norm(d["v"], axis=1)).sum()))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_merging_then_splitting_conserves_mass_momentum_and_the_centre_of_mass(dim):
+    """Alg. 2 driven by hand: every cell marked liquid (so all but the walls' band is deep) merges
+    round after round up to ℓ_max; then every cell marked air splits all of them back into unit
+    particles. Mass, momentum and the mass centre stay to f32 round-off, Σℓ exactly."""
+    L = 0.1
+    box = Box((0.0,) * dim, (L,) * dim)
+    prm = apply_overrides(SolverParams(), ON)
+    sim = Simulation(Scene("block", dim, (L,) * dim, liquids=[LiquidBody(box)]), prm, res=12 if dim == 3 else 16)
+    rng = np.random.default_rng(1)
+    n = sim.p.n
+    sim.p.v.from_numpy(np.concatenate([rng.normal(0, 1, (n, dim)), np.zeros((sim.p.capacity - n, dim))]).astype(np.float32))
+    sim.p.x.from_numpy(np.concatenate([sim.p.x.to_numpy()[:n] + rng.uniform(-0.2, 0.2, (n, dim)) * sim.d0,
+                                       np.zeros((sim.p.capacity - n, dim))]).astype(np.float32))
+    ad, cells, g = sim.adaptive, sim.cells_sort, sim.grid
+    t0 = _totals(sim)
+    g.ctype.from_numpy(np.full(g.nc, LIQUID, np.int32))
+    total_merged = 0
+    for _ in range(6):
+        cells.sort(sim.p)
+        merged, split = ad.resample(sim.p, cells)
+        assert split == 0
+        cells.sort(sim.p, dead=merged)
+        total_merged += merged
+    t1 = _totals(sim)
+    levels = ad.level_counts(sim.p)
+    assert max(levels) == ad.lmax and total_merged == t0["n"] - t1["n"]
+    unit = levels.get(1, 0)  # the walls' band (2 cells) stays unit
+    per = (t0["n"] - unit) / (t1["n"] - unit)
+    assert per >= 0.6 * ad.lmax, (per, levels)  # base particles per merged one after 6 rounds: measured 3.3 of 4 (2D)
+    g.ctype.from_numpy(np.full(g.nc, AIR, np.int32))
+    cells.sort(sim.p)
+    merged, split = ad.resample(sim.p, cells)
+    cells.sort(sim.p, dead=merged)
+    t2 = _totals(sim)
+    assert merged == 0 and split == t1["n"] - levels.get(1, 0)
+    assert ad.level_counts(sim.p) == {1: t0["n"]}
+    for t in (t1, t2):
+        assert t["level"] == t0["n"]
+        assert abs(t["mass"] - t0["mass"]) <= 1e-6 * t0["mass"]
+        assert np.all(np.abs(t["momentum"] - t0["momentum"]) <= 1e-5 * t0["speed"]), (t["momentum"], t0["momentum"])
+        assert np.all(np.abs(t["centre"] - t0["centre"]) <= 1e-5 * L)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_merged_particles_p2g_weights_cover_its_radius(dim):
+    """One level-ℓ_max particle: P2G must reach every face within its support 1.4·Δx·ℓ^(1/d) and its
+    Eq. 15 mass must cover the cube of side 2r it stands for (2^d cells' worth). With the unit
+    stencil (level_max = 1, what `substep` passed before) the support is cut: that check fails."""
+    res = (12,) * dim
+    dx = 0.1 / 12
+    g = Grid(dim, res, dx)
+    cells = CellSort(dim, res, dx)
+    p = Particles(dim, 16)
+    lmax = 2 ** dim
+    x0 = np.array([0.5 * 12 * dx + 0.23 * dx, 0.5 * 12 * dx - 0.31 * dx, 0.5 * 12 * dx + 0.07 * dx][:dim])
+    p.add(x0[None], np.ones((1, dim)), m=float(lmax), level=lmax)
+    cells.sort(p)
+    h = 1.4 * dx * lmax ** (1.0 / dim)
+
+    def covered(level_max):
+        transfer.p2g(p, cells, g, 1.4, False, level_max=level_max)
+        uw = g.uw.to_numpy()
+        ok = True
+        for a in range(dim):
+            idx = np.stack(np.meshgrid(*[np.arange(r + 1) for r in res], indexing="ij"), -1).astype(float)
+            pos = (idx + 0.5) * dx
+            pos[..., a] -= 0.5 * dx
+            inside = np.linalg.norm(pos - x0, axis=-1) < 0.999 * h
+            ok &= bool(np.all(uw[..., a][inside] > 0))
+        return ok, g.cmass.to_numpy()
+
+    ok, cm = covered(lmax)
+    assert ok
+    assert abs(cm.sum() - lmax) < 1e-5 and np.count_nonzero(cm > 1e-6) == 3 ** dim
+    assert cm.max() <= lmax / 2 ** dim + 1e-6  # spread (≤ ½ of the cube per axis in a cell), not a point
+    ok_cut, _ = covered(1)
+    assert not ok_cut
+
+
+@pytest.mark.parametrize("dim,res", [(2, 32), (3, 16)])
+def test_a_tank_with_adaptive_sampling_stays_at_rest_with_fewer_particles(dim, res):
+    """The hydrostatic tank (16 / 8 cells deep): the deep zone merges, the tank stays at rest within
+    the bound of the non-adaptive test (2e-6 m/s), volume and mass exact."""
+    scene = load_scene("hydrostatic", dim)
+    sim = Simulation(scene, apply_overrides(SolverParams(), ON), res=res)
+    n0, m0 = sim.p.n, sim.p.total_mass()
+    top = 0.0
+    for _ in range(20):
+        st = sim.step(0.1)
+        top = max(top, st["max_speed"])
+    assert top <= 2e-6, top
+    assert abs(st["volume"] - sim.pressure.V0) / sim.pressure.V0 <= 1e-6
+    assert sim.p.total_mass() == m0
+    assert sim.p.n < (0.55 if dim == 2 else 0.8) * n0, (sim.p.n, n0, st["n_per_level"])
+
+
+def test_the_dam_break_front_with_adaptive_sampling_is_within_one_percent_of_without():
+    """2D, 12 cells per a, to T = 3: fronts measured 0.3 / 0.6 / 0.9 % apart (T = 1, 2, 3), 41 % fewer
+    particles at the end. The volume drifts more: −1.07 % against −0.13 % (the open part of issue 15)."""
+    from taichi_sheets.validation import dam_break_front
+    ref = dam_break_front(12, (1.0, 2.0, 3.0))
+    ada = dam_break_front(12, (1.0, 2.0, 3.0), params=apply_overrides(SolverParams(), ON))
+    for z0, z1 in zip(ref["Z"], ada["Z"]):
+        assert abs(z1 - z0) <= 0.01 * z0, (ref["Z"], ada["Z"])
+    assert abs(ada["volume_change"]) <= 0.015, (ref["volume_change"], ada["volume_change"])
+
+
+def test_unit_points_keep_the_count_and_the_centre():
+    x = np.array([[0.5, 0.5, 0.5], [0.1, 0.2, 0.3]])
+    pts = unit_points(x, np.array([8, 1]), 0.01, 3)
+    assert len(pts) == 9 and np.allclose(pts[0], x[1])  # unit particles first, as they were
+    assert np.allclose(pts[1:].mean(0), x[0])
+    assert math.isclose(np.linalg.norm(pts[1:] - x[0], axis=1).max(), 0.01 * math.sqrt(3) / 2)  # a 2³ lattice at d0
+
+
+def test_a_resumed_adaptive_run_is_the_same_run():
+    """The zones come from the last classification, which travels in the checkpoint (without it every
+    merged particle would split on the first substep after a resume): 3 frames, save, 3 more in a new
+    Simulation = 6 frames in one, bit for bit."""
+    scene = load_scene("dam-break", 2, {"a": "0.146", "length": "3", "height": "2.2"})
+    prm = apply_overrides(SolverParams(), ON)
+    a = Simulation(scene, prm, res=30)
+    for _ in range(6):
+        a.step(1 / 50)
+    b = Simulation(scene, prm, res=30)
+    for _ in range(3):
+        b.step(1 / 50)
+    c = Simulation(scene, prm, res=30)
+    c.load_state(b.state())
+    for _ in range(3):
+        st = c.step(1 / 50)
+    assert max(st["n_per_level"]) > 1
+    for k in ("x", "v", "m", "level"):
+        assert np.array_equal(a.p.numpy()[k], c.p.numpy()[k]), k
