@@ -153,7 +153,12 @@ def read_frame(ply: Path, dim: int):
     bubbles = None
     if bub.any() and dim == 3:
         bubbles = (x[bub], float(rec["radius"][bub].max()))
-    return x[~bub], bubbles
+    liq, rad = x[~bub], np.asarray(rec["radius"][~bub], float)
+    if rad.size and rad.max() > 1.01 * rad.min():  # adaptive sampling's merged particles: r = d0·ℓ^(1/d)
+        from .adaptive import unit_points
+        d0 = float(rad.min())
+        liq = unit_points(liq, np.rint((rad / d0) ** dim).astype(int), d0, dim)
+    return liq, bubbles
 
 
 def liquid_bounds(files, dim: int, pad: float):

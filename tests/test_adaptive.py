@@ -160,3 +160,17 @@ def test_a_resumed_adaptive_run_is_the_same_run():
     assert max(st["n_per_level"]) > 1
     for k in ("x", "v", "m", "level"):
         assert np.array_equal(a.p.numpy()[k], c.p.numpy()[k]), k
+
+
+def test_a_cache_frame_of_an_adaptive_run_reads_back_as_the_unit_particles_it_stands_for(tmp_path):
+    """`render DIR` meshes a cache's particles: a merged particle (radius d0·ℓ^(1/3)) must come back as ℓ
+    points, or a deep pool would mesh with holes."""
+    from taichi_sheets import io as cache
+    from taichi_sheets.pictures import read_frame
+    d0 = 0.001
+    x = np.array([[0.01, 0.01, 0.01], [0.02, 0.02, 0.02]])
+    cache.write_ply(tmp_path / "0001.ply", x, np.zeros_like(x), np.array([d0, 2 * d0]), np.array([1.0, 8.0]),
+                    np.zeros(2, np.int32))
+    liq, bubbles = read_frame(tmp_path / "0001.ply", 3)
+    assert len(liq) == 9 and bubbles is None
+    assert np.allclose(liq[1:].mean(0), x[1], atol=1e-6)
