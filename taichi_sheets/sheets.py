@@ -343,10 +343,10 @@ def _band_density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray
                   inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
                   nrm: ti.types.ndarray(), stats: ti.types.ndarray()):
     """Eq. 12 for the band `_density` marked (coarse density in [LIKELY_SURFACE, SKIP_COARSE)),
-    BAND_GROUP consecutive ones (neighbours in the sort) per shared gather; the few that turn out
-    surface (ρ ≤ α_∂Ω) then take the Eq. 17–18 sums in a gather of their own. A group with a
-    particle near an edge or a corner of the domain (several walls), or spread over more than
-    two cells, gathers one by one."""
+    BAND_GROUP consecutive ones (neighbours in the sort) per shared gather (`_band_shape` then
+    gives the few that turn out surface their Eq. 17–18 sums). A group with a particle near an
+    edge or a corner of the domain (several walls), or spread over more than two cells, gathers
+    one by one."""
     G = ti.static(BAND_GROUP)
     L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
     for k in range((nb + G - 1) // G):
@@ -369,26 +369,40 @@ def _band_density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray
         for q in ti.static(range(1, G)):  # far apart (a jump in the sort): their union would be wasteful
             for a in ti.static(range(dim)):
                 several = several or ti.abs(Y[q, a] - Y[0, a]) > 2.0 * dx
-        S = ti.Vector([0.0] * G)
         if several:
-            for q in ti.static(range(G)):
-                srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, False, x, m, idx[q], x[idx[q]], h, L,
-                                                                   dx, res, start)
-                S[q] = srho
-        elif walls != 0:
-            S = _group_density(dim, G, True, x, m, Y, U, Wl, h, dx, res, start)
+            for q in range(G):  # a loop, not unrolled: one compiled gather, not G
+                if k * G + q < nb:
+                    i = lst[k * G + q]
+                    srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, False, x, m, i, x[i], h, L, dx,
+                                                                       res, start)
+                    rho[i] = srho * inv_full
         else:
-            S = _group_density(dim, G, False, x, m, Y, U, Wl, h, dx, res, start)
-        for q in ti.static(range(G)):
-            if k * G + q < nb:
-                i = idx[q]
-                r_i = S[q] * inv_full
-                rho[i] = r_i
-                if r_i <= alpha_s and lvl[i] == 1:  # surface after all: the sums in a gather of its own
-                    srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, x[i], h, L, dx, res,
-                                                                       start)
-                    if sw > 0.0:
-                        _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
+            S = ti.Vector([0.0] * G)
+            if walls != 0:
+                S = _group_density(dim, G, True, x, m, Y, U, Wl, h, dx, res, start)
+            else:
+                S = _group_density(dim, G, False, x, m, Y, U, Wl, h, dx, res, start)
+            for q in ti.static(range(G)):
+                if k * G + q < nb:
+                    rho[idx[q]] = S[q] * inv_full
+
+
+@ti.kernel
+def _band_shape(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
+                fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
+                lst: ti.types.ndarray(), nb: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
+                alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(), nrm: ti.types.ndarray(),
+                stats: ti.types.ndarray()):
+    """The band particles `_band_density` found to be surface after all (ρ ≤ α_∂Ω): the Eq. 17–18
+    sums in a gather of their own. Its own kernel: inside `_band_density`'s unrolled group it was
+    compiled BAND_GROUP times over, and that kernel took 85 s to compile on a fresh cache."""
+    L = ti.Vector([res[a] * dx for a in ti.static(range(dim))])
+    for j in range(nb):
+        i = lst[j]
+        if rho[i] <= alpha_s and lvl[i] == 1:
+            srho, sw, swd, swdd, best, best_d2 = _gather_walls(dim, False, True, x, m, i, x[i], h, L, dx, res, start)
+            if sw > 0.0:
+                _shape(dim, i, sw, swd, swdd, beta_thin, fl, stretch, axes, nrm, stats)
 
 
 @ti.kernel
@@ -675,6 +689,8 @@ class Sheets:
         if nb:
             _band_density(*args[:7], self.band, nb, cells.start, g.res3, self.dx, self.h, 1.0 / self.full,
                           self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm, self.stats)
+            _band_shape(*args[:7], self.band, nb, cells.start, g.res3, self.dx, self.h, self.prm.alpha_surface,
+                        self.beta_thin, self.rho, self.nrm, self.stats)
 
     def n_thin(self) -> int:
         return int(self.stats.to_numpy()[0])
