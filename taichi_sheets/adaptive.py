@@ -22,7 +22,7 @@ import numpy as np
 import taichi as ti
 
 from .bubbles import BUBBLE
-from .funcs import hash01, inside, ivec3, lin, ncells, unlin
+from .funcs import cell_of, hash01, inside, ivec3, lin, ncells, unlin
 from .grid import LIQUID
 from .neighbors import _exclusive_scan
 from .particles import DEAD, INSERTED, LIQUID_MASK, TRANSIENT
@@ -61,14 +61,6 @@ def _depth_pass(dim: ti.template(), depth: ti.types.ndarray(), res: ivec3, k: ti
                 depth[c] = k
 
 
-@ti.func
-def _cell(dim: ti.template(), xp, dx, res):
-    I = ti.Vector([0] * dim)
-    for a in ti.static(range(dim)):
-        I[a] = ti.min(ti.max(ti.cast(ti.floor(xp[a] / dx), ti.i32), 0), res[a] - 1)
-    return I
-
-
 @ti.kernel
 def _nearest(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
              fl: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), depth: ti.types.ndarray(),
@@ -79,7 +71,7 @@ def _nearest(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), l
     of a lattice pairs up in one round (a tie to the lower index rarely makes a pair mutual)."""
     for i in range(n):
         nn[i] = -1
-        I = _cell(dim, x[i], dx, res)
+        I = cell_of(dim, x[i], dx, res)
         if (fl[i] & NO_MERGE) == 0 and m[i] > 0.0 and lvl[i] < lmax and depth[lin(dim, I, res)] >= merge_depth:
             best, best_d2, best_h = -1, dx * dx, 2.0
             for o in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * dim)))):
@@ -111,7 +103,7 @@ def _fill_deep(dim: ti.template(), x: ti.types.ndarray(), lvl: ti.types.ndarray(
         mark[c] = 0
     for i in range(n):
         if lvl[i] > 1:
-            I = _cell(dim, x[i], dx, res)
+            I = cell_of(dim, x[i], dx, res)
             for o in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * dim)))):
                 J = I + o
                 if inside(dim, J, res):
@@ -159,7 +151,7 @@ def _split_count(dim: ti.template(), x: ti.types.ndarray(), lvl: ti.types.ndarra
     for i in range(n):
         c = 0
         if lvl[i] > 1:
-            if depth[lin(dim, _cell(dim, x[i], dx, res), res)] <= split_depth:
+            if depth[lin(dim, cell_of(dim, x[i], dx, res), res)] <= split_depth:
                 c = lvl[i] - 1
         cnt[i] = c
     cnt[n] = 0

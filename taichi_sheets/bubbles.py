@@ -14,7 +14,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .funcs import hash01, ivec3, lin, ncells, sample_velocity, unit, unlin
+from .funcs import cell_of, hash01, ivec3, lin, ncells, sample_velocity, unit, unlin
 from .particles import DEAD
 
 BUBBLE = 32  # particle flag: an air bubble (mass 0)
@@ -44,10 +44,7 @@ def _rise(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), fl: 
             vel = sample_velocity(dim, u, x[p], dx, res)
             vel[1] += up
             v[p] = vel
-            I = ti.Vector([0] * dim)
-            for b in ti.static(range(dim)):
-                I[b] = ti.min(ti.max(ti.cast(ti.floor(x[p][b] / dx), ti.i32), 0), res[b] - 1)
-            if rho[lin(dim, I, res)] < 0.5:
+            if rho[lin(dim, cell_of(dim, x[p], dx, res), res)] < 0.5:
                 fl[p] |= DEAD
                 left += 1
     return left

@@ -51,6 +51,15 @@ def unlin(dim: ti.template(), c, res):
 
 
 @ti.func
+def cell_of(dim: ti.template(), xp, dx, res):
+    """Integer coordinates of the cell holding xp, clamped into the grid."""
+    I = ti.Vector([0] * dim)
+    for a in ti.static(range(dim)):
+        I[a] = ti.min(ti.max(ti.cast(ti.floor(xp[a] / dx), ti.i32), 0), res[a] - 1)
+    return I
+
+
+@ti.func
 def face_exists(dim: ti.template(), I, a: ti.template(), res):
     """The a-face at index I lies on the grid: its other axes index cells (I_b < res_b), as a face
     array one larger on every axis also holds indices past them."""

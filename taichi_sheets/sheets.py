@@ -8,7 +8,7 @@ substep, particle), so one seed reproduces a run bit for bit.
 import numpy as np
 import taichi as ti
 
-from .funcs import hash01, ivec3, lin, row_span, row_span_union, rows_begin, rows_begin_union, sym_eig
+from .funcs import cell_of, hash01, ivec3, lin, row_span, row_span_union, rows_begin, rows_begin_union, sym_eig
 from .grid import full_lattice_density
 from .neighbors import CellSort
 from .particles import DEAD, INSERTED, LIQUID_MASK, SURFACE, THIN, TRANSIENT, Particles
@@ -84,10 +84,7 @@ def _coarse_at(dim: ti.template(), coarse: ti.template(), xp, dx, res):
 
 @ti.func
 def _cell_of(dim: ti.template(), xp, dx, res):
-    I = ti.Vector([0] * dim)
-    for a in ti.static(range(dim)):
-        I[a] = ti.min(ti.max(ti.cast(ti.floor(xp[a] / dx), ti.i32), 0), res[a] - 1)
-    return lin(dim, I, res)
+    return lin(dim, cell_of(dim, xp, dx, res), res)
 
 
 @ti.func
@@ -337,11 +334,9 @@ BAND_GROUP = 4  # band particles per shared gather (see _group_density)
 
 
 @ti.kernel
-def _band_density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-                  fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
-                  lst: ti.types.ndarray(), nb: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32,
-                  inv_full: ti.f32, alpha_s: ti.f32, beta_thin: ti.f32, rho: ti.types.ndarray(),
-                  nrm: ti.types.ndarray(), stats: ti.types.ndarray()):
+def _band_density(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), lst: ti.types.ndarray(),
+                  nb: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32, h: ti.f32, inv_full: ti.f32,
+                  rho: ti.types.ndarray()):
     """Eq. 12 for the band `_density` marked (coarse density in [LIKELY_SURFACE, SKIP_COARSE)),
     BAND_GROUP consecutive ones (neighbours in the sort) per shared gather (`_band_shape` then
     gives the few that turn out surface their Eq. 17–18 sums). A group with a particle near an
@@ -687,8 +682,8 @@ class Sheets:
                  1e30 if exact else SKIP_COARSE)
         nb = _band_list(self.mark, p.n, self.band)
         if nb:
-            _band_density(*args[:7], self.band, nb, cells.start, g.res3, self.dx, self.h, 1.0 / self.full,
-                          self.prm.alpha_surface, self.beta_thin, self.rho, self.nrm, self.stats)
+            _band_density(self.dim, p.x, p.m, self.band, nb, cells.start, g.res3, self.dx, self.h, 1.0 / self.full,
+                          self.rho)
             _band_shape(*args[:7], self.band, nb, cells.start, g.res3, self.dx, self.h, self.prm.alpha_surface,
                         self.beta_thin, self.rho, self.nrm, self.stats)
 

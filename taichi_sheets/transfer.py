@@ -11,7 +11,7 @@ import math
 
 import taichi as ti
 
-from .funcs import inside, ivec3, lin, ncells, sample_velocity, w_sharp
+from .funcs import cell_of, inside, ivec3, lin, ncells, sample_velocity, w_sharp
 
 STENCIL_REACH = 2       # cells a particle's writes reach along the slab axis (faces and centres)
 SURFACE_RHO = 0.95      # a cell whose B-spline density is below this lies within ~1 cell of the surface
@@ -109,10 +109,7 @@ def _scatter(dim: ti.template(), atomic: ti.template(), merged: ti.template(), S
         ell = lvl[p]
     if ell <= 1:
         _faces(dim, atomic, xp, vp, mp, support * dx, dx, res, u, uw)
-        I0 = ti.Vector([0] * dim)
-        for b in ti.static(range(dim)):
-            I0[b] = ti.min(ti.max(ti.cast(ti.floor(xp[b] / dx), ti.i32), 0), res[b] - 1)
-        _acc_cell(cmass, lin(dim, I0, res), mp, atomic)  # Eq. 15 counts the mass inside each cell
+        _acc_cell(cmass, lin(dim, cell_of(dim, xp, dx, res), res), mp, atomic)  # Eq. 15 counts the mass inside each cell
     else:
         # Eq. 11: support 1.4·Δx·ℓ^(1/d) (radius scales with the particle's level)
         lf = ti.pow(ti.cast(ell, ti.f32), 1.0 / dim)
@@ -232,10 +229,7 @@ def _g2p(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti
         uo = sample_velocity(dim, u_old, x[p], dx, res)
         a = alpha
         if alpha_surface != alpha:
-            I = ti.Vector([0] * dim)
-            for b in ti.static(range(dim)):
-                I[b] = ti.min(ti.max(ti.cast(ti.floor(x[p][b] / dx), ti.i32), 0), res[b] - 1)
-            if rho[lin(dim, I, res)] < SURFACE_RHO:
+            if rho[lin(dim, cell_of(dim, x[p], dx, res), res)] < SURFACE_RHO:
                 a = alpha_surface
         # Eq. 16: u_p ← α(u_p + Δu_grid) + (1 − α)·u_grid
         v[p] = a * (v[p] + un - uo) + (1.0 - a) * un

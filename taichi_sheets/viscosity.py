@@ -24,7 +24,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .funcs import block_total, depth, inside, ivec3, lin, ncells, unit, unlin
+from .funcs import block_total, cell_of, depth, inside, ivec3, lin, ncells, unit, unlin
 from .particles import LIQUID_MASK, LIQUID_SHIFT
 from .linsolve import PCG, jacobi
 from .linsolve.cg import BLOCK
@@ -479,10 +479,7 @@ def _mu_splat(dim: ti.template(), x: ti.types.ndarray(), m: ti.types.ndarray(), 
         cnt[c] = 0.0
     for p in range(n):
         if m[p] > 0.0:
-            I = ti.Vector([0] * dim)
-            for b in ti.static(range(dim)):
-                I[b] = ti.min(ti.max(ti.cast(ti.floor(x[p][b] / dx), ti.i32), 0), res[b] - 1)
-            c = lin(dim, I, res)
+            c = lin(dim, cell_of(dim, x[p], dx, res), res)
             k = (fl[p] & LIQUID_MASK) >> LIQUID_SHIFT
             ti.atomic_add(acc[c], m[p] * table[k])
             ti.atomic_add(cnt[c], m[p])
