@@ -13,6 +13,7 @@ The loops run over x-rows (parallel over rows, serial along x): a cell's coordin
 its row, not from integer divisions of its flat index (those divisions were most of a pass's cost),
 and only the rows that hold unknowns are visited (`ActiveRows`).
 """
+import numpy as np
 import taichi as ti
 
 from ..funcs import inside, ivec3, lin, ncells, unlin
@@ -198,12 +199,11 @@ def _smooth(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: t
                   ti.static(from_zero and k == 0))
 
 
-@ti.kernel
-def _mg_down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
-             rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, roffc: ti.i32, nrowc: ti.i32, off: ti.i32,
-             res: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
-             wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
-             omega: ti.f32, scale: ti.f32):
+@ti.func
+def _down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
+          rows: ti.template(), roff, nrow, roffc, nrowc, off, res, offc, resc, mtype: ti.template(),
+          diag: ti.template(), wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega,
+          scale):
     """Pre-smooth ν sweeps from x = 0, then restrict the residual to the coarse level's b."""
     _smooth(dim, par, flat, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, True, False)
     _pass(dim, par, flat, rows, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
@@ -212,21 +212,19 @@ def _mg_down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti
           False)
 
 
-@ti.kernel
-def _mg_up(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
-           rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32, resc: ivec3,
-           mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
-           b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32):
+@ti.func
+def _up(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
+        rows: ti.template(), roff, nrow, off, res, offc, resc, mtype: ti.template(), diag: ti.template(),
+        wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega):
     """Add the trilinearly prolonged coarse correction, then post-smooth ν sweeps."""
     _pass(dim, par, flat, rows, roff, nrow, res, 4, off, offc, resc, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
     _smooth(dim, par, flat, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, False, True)
 
 
-@ti.kernel
-def _mg_coarsest(dim: ti.template(), off: ti.i32, res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
-                 wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
-                 omega: ti.f32, sweeps: ti.i32):
-    """A fixed number of Jacobi sweeps from zero on the (small) coarsest level, in one serial task."""
+@ti.func
+def _coarsest(dim: ti.template(), off, res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+              x: ti.template(), b: ti.template(), r: ti.template(), omega, sweeps):
+    """A fixed number of Jacobi sweeps from zero on the (small) coarsest level (serial)."""
     n = ncells(dim, res)
     ti.loop_config(serialize=True)
     for it in range(sweeps):
@@ -242,6 +240,60 @@ def _mg_coarsest(dim: ti.template(), off: ti.i32, res: ivec3, mtype: ti.types.nd
                 x[i] = (x[i] if it > 0 else 0.0) + omega * r[i] / diag[i]
             else:
                 x[i] = 0.0
+
+
+@ti.kernel
+def _mg_down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
+             rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, roffc: ti.i32, nrowc: ti.i32, off: ti.i32,
+             res: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
+             wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
+             omega: ti.f32, scale: ti.f32):
+    _down(dim, par, flat, gs, nu, rows, roff, nrow, roffc, nrowc, off, res, offc, resc, mtype, diag, wlo, x, b, r,
+          omega, scale)
+
+
+@ti.kernel
+def _mg_up(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
+           rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32, resc: ivec3,
+           mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
+           b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32):
+    _up(dim, par, flat, gs, nu, rows, roff, nrow, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega)
+
+
+@ti.kernel
+def _mg_coarsest(dim: ti.template(), off: ti.i32, res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
+                 wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
+                 omega: ti.f32, sweeps: ti.i32):
+    _coarsest(dim, off, res, mtype, diag, wlo, x, b, r, omega, sweeps)
+
+
+@ti.func
+def _level(geo: ti.template(), l):
+    return geo[l, 0], ti.Vector([geo[l, 1], geo[l, 2], geo[l, 3]]), geo[l, 4]
+
+
+@ti.kernel
+def _mg_tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), first: ti.i32, nlev: ti.i32,
+             geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(), mtype: ti.types.ndarray(),
+             diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(),
+             r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32, coarse_omega: ti.f32, coarse_sweeps: ti.i32):
+    """The V-cycle from level `first` down to the coarsest and back, serial, in one launch: a launch
+    with a dozen ndarrays costs ~0.2 ms of Python on this CPU, more than a small level's sweeps
+    (the honey scene's velocity V-cycles: 10 of a MINRES iteration's 15 ms, 4 once in one launch)."""
+    ti.loop_config(serialize=True)
+    for k in range(1):
+        for l in range(first, nlev - 1):
+            of, rf, ro = _level(geo, l)
+            oc, rc, rc0 = _level(geo, l + 1)
+            _down(dim, False, False, gs, nu, rows, ro, count[l], rc0, count[l + 1], of, rf, oc, rc, mtype, diag, wlo,
+                  x, b, r, omega, scale)
+        oz, rz, _ = _level(geo, nlev - 1)
+        _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, coarse_omega, coarse_sweeps)
+        for j in range(nlev - 1 - first):
+            l = nlev - 2 - j
+            of, rf, ro = _level(geo, l)
+            oc, rc, _ = _level(geo, l + 1)
+            _up(dim, False, False, gs, nu, rows, ro, count[l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
 
 
 @ti.kernel
@@ -274,6 +326,9 @@ class ActiveRows:
             total += int(res[1]) * int(res[2])
         self.rows = ti.ndarray(ti.i32, max(total, 1))
         self.count = ti.ndarray(ti.i32, len(levels))
+        self.geo = ti.ndarray(ti.i32, (len(levels), 5))  # per level: offset, res, first row (for _mg_tail)
+        self.geo.from_numpy(np.array([[off, *[int(v) for v in res], ro] for (off, res), ro in zip(levels, self.offs)],
+                                     dtype=np.int32).reshape(len(levels), 5))
         self.n = [0] * len(levels)
 
     def build(self, mtype, x, r) -> None:
@@ -293,24 +348,30 @@ def vcycle(dim: int, levels, arrays, par, nu: int, omega: float, coarse_sweeps: 
     damped Jacobi; `flat`: one thread per cell (GPUs), not per row."""
     L, scale = len(levels), 4.0 / 2 ** dim
     if L == 1:
-        off, res = levels[0]
-        _mg_coarsest(dim, off, res, *arrays, 1.0, 1)
+        _mg_tail(dim, bool(gs), nu, 0, 1, active.geo, active.rows, active.count, *arrays, 1.0, scale, 1.0, 1)
         return
     rows, ro, nr = active.rows, active.offs, active.n
-    for l in range(L - 1):
+    # the levels whose loops run in parallel (the finest ones) one launch each, the rest in one serial launch
+    npar = L - 1 if flat else 0
+    while npar < L - 1 and par(npar):
+        npar += 1
+    for l in range(npar):
         (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_down(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc, *arrays,
-                 omega, scale)
-    off, res = levels[-1]
-    _mg_coarsest(dim, off, res, *arrays, omega, coarse_sweeps)
-    for l in range(L - 2, -1, -1):
+        _mg_down(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc,
+                 *arrays, omega, scale)
+    if flat:
+        off, res = levels[-1]
+        _mg_coarsest(dim, off, res, *arrays, omega, coarse_sweeps)
+    else:
+        _mg_tail(dim, bool(gs), nu, npar, L, active.geo, rows, active.count, *arrays, omega, scale, omega,
+                 coarse_sweeps)
+    for l in range(npar - 1, -1, -1):
         (of, rf), (oc, rc) = levels[l], levels[l + 1]
         _mg_up(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
 
 
 def hierarchy(res, offset: int = 0, max_levels: int = 12, dim: int = 3) -> tuple[list, int]:
     """Levels [(offset, res3)] halving `res` (rounding up) until a side reaches 4 cells; and the end offset."""
-    import numpy as np
     levels, res, off = [], list(res), offset
     while True:
         levels.append((off, tuple(res) + (1,) * (3 - dim)))
