@@ -23,6 +23,9 @@ import numpy as np
 from .errors import ConfigError
 
 REF = "taichi_sheets_ref"
+# the simulated time before the timed substeps: the crown's wall is up; the drop has started; the honey
+# rope has landed and piles up
+WARM = {"crown": lambda scene: 4.0 / scene.fps, "drop": lambda scene: 0.01, "honey": lambda scene: 0.5}
 
 
 def _export(rev: str, root: Path, into: Path) -> None:
@@ -46,11 +49,12 @@ def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name:
     import taichi as ti
     if not 2 <= substeps <= 1000:
         raise ConfigError(f"--substeps {substeps} is out of range: valid range [2, 1000] substeps per version")
-    if scene_name not in ("crown", "drop"):
-        raise ConfigError(f"--scene {scene_name!r}: bench compare runs crown or drop")
+    if scene_name not in WARM:
+        raise ConfigError(f"--scene {scene_name!r}: bench compare runs {', '.join(WARM)}")
 
     from . import backend
     from .bench import SHEET_STAGES, _machine
+    from .config import SolverParams, apply_overrides
     from .scenes import load_scene
     from .solver import Simulation
     root = Path(__file__).resolve().parent.parent
@@ -61,11 +65,14 @@ def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name:
             ref_backend = importlib.import_module(f"{REF}.backend")
             ref_backend._current = backend.current()      # one Taichi runtime for both
             RefSimulation = importlib.import_module(f"{REF}.solver").Simulation
+            ref_config = importlib.import_module(f"{REF}.config")
             scene = load_scene(scene_name, 3)
-            warm = Simulation(scene, res=res_cells)
-            warm.step(4.0 / scene.fps if scene_name == "crown" else 0.01)   # the crown's wall is up
+            prm = apply_overrides(SolverParams(), scene.solver)  # the scene's own solver defaults (honey: Stokes)
+            ref_prm = ref_config.apply_overrides(ref_config.SolverParams(), scene.solver)
+            warm = Simulation(scene, prm, res=res_cells)
+            warm.step(WARM[scene_name](scene))
             state = warm.state()
-            sims = {"this": Simulation(scene, res=res_cells), rev: RefSimulation(scene, res=res_cells)}
+            sims = {"this": Simulation(scene, prm, res=res_cells), rev: RefSimulation(scene, ref_prm, res=res_cells)}
             dt = 0.5 * warm.dt_limit()
             for s in sims.values():                       # compile both, then the same start
                 s.load_state(state)

@@ -305,13 +305,14 @@ def _pressure_out(dim: ti.template(), y: ti.types.ndarray(), pmask: ti.types.nda
 @ti.kernel
 def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.types.ndarray(), x: ti.types.ndarray(),
             vcm: ti.types.ndarray(), ve: ti.types.ndarray(), pmask: ti.types.ndarray(), res: ivec3, resf: ivec3,
-            coef: ti.f64, oe: ti.i32, op: ti.i32, nu: ti.i32, out: ti.types.ndarray()):
-    """On t = J u: the strain samples become the stresses K ⊙ L u; the pressure rows' Gᵀu go to
-    out's q part (negated for the right-hand side) and make room for x's q (0 for the rhs)."""
+            coef: ti.f64, oe: ti.i32, op: ti.i32, nu: ti.i32, out: ti.types.ndarray(), lo: ivec3, es: ivec3):
+    """On t = J u: the strain samples become the stresses K ⊙ L u (the edges in _j's box lo + [0, es));
+    the pressure rows' Gᵀu go to out's q part (negated for the right-hand side; every cell's, so
+    that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q (0 for the rhs)."""
     ne = ti.static(1 if dim == 2 else 3)
     for c in range(ncells(dim, res)):
         for a in ti.static(range(dim)):
-            t[c * dim + a] *= coef * 2.0 * ti.cast(vcm[c], ti.f64)
+            t[c * dim + a] *= coef * 2.0 * ti.cast(vcm[c], ti.f64)  # 0 outside _j's box, but never read there
         g = t[op + c]
         o = ti.cast(0.0, ti.f64)
         q = ti.cast(0.0, ti.f64)
@@ -321,7 +322,8 @@ def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.types.ndarray(), x: ti
                 q = x[nu + c]
         out[nu + c] = o
         t[op + c] = q
-    for f in range(ncells(dim, resf)):
+    for q in range(ncells(dim, es)):
+        f = lin(dim, _corner(dim, lo) + unlin(dim, q, es), resf)
         for k in ti.static(range(ne)):
             t[oe + f * ne + k] *= coef * ti.cast(ve[f][k], ti.f64)
 
@@ -569,16 +571,22 @@ class StokesSolver:
     def _solve_primal(self, dt, slip, coef, target, tol):
         """MINRES on the saddle point (see `_kscale`'s block comment); h ← −δ (u = u* + δ)."""
         g, v, pr, dim, nu = self.grid, self.visc, self.pressure, self.dim, self.nu
-        full = (0, 0, 0)
-        cs, es, fs = tuple(g.res3), tuple(v.resf), tuple(v.resf)
         mr, t = self.mr, self.t
+        # the loops visit only the unknown faces' box (a rope fills ~1/3 of the honey grid's) and the
+        # samples that read them, the box grown by one, as the viscous solve's (viscosity.py)
+        flo, fhi = v._unknown_box(self.minv)
+        fs = tuple(h - l for l, h in zip(flo, fhi))
+        slo = tuple(max(c - 1, 0) for c in flo)
+        cs = tuple(max(min(h + 1, g.res3[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        es = tuple(max(min(h + 1, v.resf[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        t.fill(0.0)
 
         def operator(x, out, rhs=False):
             _j(dim, True, self.ustar0 if rhs else x, t, v.vcm, v.ve, g.w, self.pmask, g.res3, v.resf, slip, coef,
-               target * g.dx if rhs else 0.0, self.oe, self.op, t, full, cs, es)
-            _kscale(dim, rhs, t, x, v.vcm, v.ve, self.pmask, g.res3, v.resf, coef, self.oe, self.op, nu, out)
+               target * g.dx if rhs else 0.0, self.oe, self.op, t, slo, cs, es)
+            _kscale(dim, rhs, t, x, v.vcm, v.ve, self.pmask, g.res3, v.resf, coef, self.oe, self.op, nu, out, slo, es)
             _jt(dim, t, self.minv, g.w, v.vcm, v.ve, self.pmask, g.res3, v.resf, slip, self.oe, self.op, self.h,
-                full, fs)
+                flo, fs)
             _primal_u(rhs, x, self.h, self.minv, self.ustar0, v.ustar, nu, out)
 
         operator(mr.x, mr.b, rhs=True)

@@ -578,12 +578,13 @@ class ViscositySolver:
         self._prev_dt = 0.0
         self.last = dict(iters=0, residual=0.0, converged=True)
 
-    def _unknown_box(self) -> tuple[tuple, tuple]:
-        """Bounding box [lo, hi) of the unknown faces (padded to 3 axes); the whole grid if
-        `use_box` is off (the A/B switch of the benchmark)."""
+    def _unknown_box(self, diag=None) -> tuple[tuple, tuple]:
+        """Bounding box [lo, hi) of the unknown faces, those with diag > 0 (this solve's diagonal, or
+        the coupled solve's 1/V), padded to 3 axes; the whole grid if `use_box` is off (the A/B
+        switch of the benchmark)."""
         if not self.use_box:
             return (0, 0, 0), tuple(self.resf)
-        _box(self.dim, self.diag, self.resf, self._boxbuf)
+        _box(self.dim, self.diag if diag is None else diag, self.resf, self._boxbuf)
         b = self._boxbuf.to_numpy()
         lo, hi = [int(v) for v in b[:3]], [int(v) for v in b[3:]]
         for a in range(self.dim, 3):
