@@ -516,9 +516,8 @@ class PressureSolver:
     def _vcycle(self):
         """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle (or one Jacobi step)."""
         prm = self.params
-        vcycle(self.dim, self.levels, (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), self._par_rows,
-               prm.mg_smooth, prm.mg_omega, prm.mg_coarse_smooth, self.rows, prm.mg_smoother == "gauss-seidel",
-               flat=self.atomic_backend)
+        vcycle(self.dim, (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), PARALLEL_CELLS, prm.mg_smooth,
+               prm.mg_omega, prm.mg_coarse_smooth, self.rows, prm.mg_smoother == "gauss-seidel", flat=self.atomic_backend)
 
     def solve(self, tol_abs: float, levels_built: bool = False) -> tuple[int, float]:
         """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|).

@@ -598,8 +598,7 @@ class StokesSolver:
         for lv in v.mg_levels:
             for (of, rf), (oc, rc) in zip(lv[:-1], lv[1:]):
                 _mg_coarsen(dim, of, rf, oc, rc, v.mg_mtype, v.mg_diag, v.mg_wlo, v.mg_mass, v.mg_extra)
-        for rows in v.mg_rows:
-            rows.build(v.mg_mtype, v.mg_x, v.mg_r)
+        v.mg_rows.build(v.mg_mtype, v.mg_x, v.mg_r)
         _schur_poisson(dim, self.pminv, g.w, self.pmask, g.ctype, g.res3, v.resf, pr.mtype, pr.diag, pr.wlo)
         pr._build_levels()
         _schur_viscous(dim, self.pminv, self.adiag, g.w, self.pmask, g.res3, v.resf, self.sextra)
@@ -608,9 +607,7 @@ class StokesSolver:
 
         def precond(r, z):
             _to_mg(dim, r, v.mg_offs, v.resf, v.mg_mtype, v.mg_b)
-            for lv, rows in zip(v.mg_levels, v.mg_rows):
-                vcycle(dim, lv, varrays, lambda l, lv=lv, rows=rows: rows.n[l] * int(lv[l][1][0]) >= 60_000, 2, 0.67,
-                       30, rows, gs=True, flat=v.atomic)
+            vcycle(dim, varrays, visc.MG_PARALLEL_CELLS, 2, 0.67, 30, v.mg_rows, gs=True, flat=v.atomic)
             ru = float(_from_mg(dim, v.mg_x, v.mg_offs, v.resf, v.mg_mtype, r, z, mr.part))
             _to_pressure(r, self.pmask, nu, nc, pr.mb)
             pr._vcycle()

@@ -31,6 +31,7 @@ from .linsolve.cg import BLOCK
 from .linsolve.multigrid import ActiveRows, hierarchy, vcycle
 
 MIN_DIAG = 1e-12  # faces whose row is this close to zero touch no liquid: not unknowns
+MG_PARALLEL_CELLS = 60_000  # a V-cycle level's loops run in parallel from this many cells (CPU; as pressure's)
 
 
 @ti.func
@@ -564,7 +565,7 @@ class ViscositySolver:
             lv, off = hierarchy(list(self.resf[:self.dim]), off, dim=self.dim)
             self.mg_levels.append(lv)
         self.mg_offs = tuple(lv[0][0] for lv in self.mg_levels) + (0,) * (3 - self.dim)
-        self.mg_rows = [ActiveRows(lv) for lv in self.mg_levels]  # the rows each V-cycle visits
+        self.mg_rows = ActiveRows(*self.mg_levels)  # the rows the V-cycles visit, one hierarchy per component
         self.mg_mtype = ti.ndarray(ti.i32, off)
         self.mg_diag = ti.ndarray(ti.f32, off)
         self.mg_wlo = ti.Vector.ndarray(self.dim, ti.f32, off)
@@ -670,8 +671,7 @@ class ViscositySolver:
                 for (of, rf), (oc, rc) in zip(lv[:-1], lv[1:]):
                     _mg_coarsen(dim, of, rf, oc, rc, self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_mass,
                                 self.mg_extra)
-            for rows in self.mg_rows:
-                rows.build(self.mg_mtype, self.mg_x, self.mg_r)
+            self.mg_rows.build(self.mg_mtype, self.mg_x, self.mg_r)
         arrays = (self.mg_mtype, self.mg_diag, self.mg_wlo, self.mg_x, self.mg_b, self.mg_r)
 
         # the flat range [lo, hi) of face entries f·dim + a that holds the box: CG's vector updates visit only it
@@ -689,9 +689,7 @@ class ViscositySolver:
             if prm.preconditioner == "jacobi":
                 return jacobi(True, r, self.diag, z, self.n, cg.part, span)
             _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
-            for lv, rows in zip(self.mg_levels, self.mg_rows):
-                vcycle(dim, lv, arrays, lambda l, lv=lv, rows=rows: rows.n[l] * int(lv[l][1][0]) >= 60_000, 2, 0.67,
-                       30, rows, gs=True, flat=self.atomic)
+            vcycle(dim, arrays, MG_PARALLEL_CELLS, 2, 0.67, 30, self.mg_rows, gs=True, flat=self.atomic)
             return float(_from_mg(dim, self.mg_x, self.mg_offs, self.resf, self.mg_mtype, r, z, cg.part))
 
         tol = prm.tol * max(umax, 1e-6)

@@ -115,6 +115,35 @@ def test_particle_density_reads_one_inside_and_half_at_a_flat_surface(dim):
     assert 0.5 < rho[top].mean() < 0.75  # the top layer sees about half a kernel of neighbours
 
 
+def test_side_by_side_vcycles_give_what_each_gives_alone():
+    """The coupled (Stokes) solve's preconditioner runs the three velocity hierarchies' serial levels in
+    one launch, one thread each (multigrid._mg_tail); each component's M⁻¹b is the one its hierarchy
+    gives alone, bit for bit."""
+    from taichi_sheets.config import apply_overrides
+    from taichi_sheets.linsolve.multigrid import ActiveRows, vcycle
+    scene = load_scene("honey", 3)
+    sim = Simulation(scene, apply_overrides(SolverParams(), scene.solver), res=24)
+    sim.step(0.3)  # the rope is out of the nozzle
+    v = sim.viscosity
+    arrays = (v.mg_mtype, v.mg_diag, v.mg_wlo, v.mg_x, v.mg_b, v.mg_r)
+    unknown = v.mg_mtype.to_numpy() == 1
+    assert all(unknown[lv[0][0]:lv[0][0] + int(np.prod(lv[0][1]))].sum() > 50 for lv in v.mg_levels)
+    b = np.random.default_rng(3).normal(size=unknown.size).astype(np.float32) * unknown
+
+    def M(active):
+        active.build(v.mg_mtype, v.mg_x, v.mg_r)
+        v.mg_b.from_numpy(b)
+        vcycle(3, arrays, 60_000, 2, 0.67, 30, active, gs=True)
+        return v.mg_x.to_numpy()
+
+    together = M(ActiveRows(*v.mg_levels))
+    for lv in v.mg_levels:
+        lo, hi = lv[0][0], lv[-1][0] + int(np.prod(lv[-1][1]))
+        alone = M(ActiveRows(lv))
+        assert np.abs(alone[lo:hi]).max() > 0
+        assert np.array_equal(alone[lo:hi], together[lo:hi])
+
+
 @pytest.mark.parametrize("smoother", ["gauss-seidel", "jacobi"])
 def test_vcycle_is_symmetric_and_its_gpu_loop_matches_the_cpu_one(smoother):
     """CG needs a symmetric preconditioner: u·M v = v·M u for the V-cycle M (Gauss–Seidel sweeps red then

@@ -273,27 +273,36 @@ def _level(geo: ti.template(), l):
 
 
 @ti.kernel
-def _mg_tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), first: ti.i32, nlev: ti.i32,
-             geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(), mtype: ti.types.ndarray(),
-             diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(),
-             r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32, coarse_omega: ti.f32, coarse_sweeps: ti.i32):
-    """The V-cycle from level `first` down to the coarsest and back, serial, in one launch: a launch
-    with a dozen ndarrays costs ~0.2 ms of Python on this CPU, more than a small level's sweeps
-    (the honey scene's velocity V-cycles: 10 of a MINRES iteration's 15 ms, 4 once in one launch)."""
-    ti.loop_config(serialize=True)
-    for k in range(1):
-        for l in range(first, nlev - 1):
-            of, rf, ro = _level(geo, l)
-            oc, rc, rc0 = _level(geo, l + 1)
-            _down(dim, False, False, gs, nu, rows, ro, count[l], rc0, count[l + 1], of, rf, oc, rc, mtype, diag, wlo,
-                  x, b, r, omega, scale)
-        oz, rz, _ = _level(geo, nlev - 1)
-        _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, coarse_omega, coarse_sweeps)
-        for j in range(nlev - 1 - first):
-            l = nlev - 2 - j
-            of, rf, ro = _level(geo, l)
-            oc, rc, _ = _level(geo, l + 1)
-            _up(dim, False, False, gs, nu, rows, ro, count[l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
+def _mg_tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), many: ti.template(), nh: ti.i32,
+             hier: ti.types.ndarray(), geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(),
+             mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
+             b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32, coarse_sweeps: ti.i32):
+    """Each hierarchy's V-cycle from its first serial level (hier: finest level's index, level count,
+    first serial level) down to the coarsest and back, serial within a hierarchy, the hierarchies
+    side by side (`many`: one thread each), all in one launch: a launch with a dozen ndarrays costs
+    ~0.2 ms of Python on this CPU, more than a small level's sweeps (the honey scene's three velocity
+    V-cycles took 7 of a MINRES iteration's 15 ms as 21 launches)."""
+    if ti.static(many):
+        ti.loop_config(block_dim=1)
+    else:
+        ti.loop_config(serialize=True)
+    for h in range(nh):
+        l0, L, first = hier[h, 0], hier[h, 1], hier[h, 2]
+        for l in range(first, L - 1):
+            of, rf, ro = _level(geo, l0 + l)
+            oc, rc, rc0 = _level(geo, l0 + l + 1)
+            _down(dim, False, False, gs, nu, rows, ro, count[l0 + l], rc0, count[l0 + l + 1], of, rf, oc, rc, mtype,
+                  diag, wlo, x, b, r, omega, scale)
+        oz, rz, _ = _level(geo, l0 + L - 1)
+        if L == 1:  # a single level: one Jacobi step
+            _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, 1.0, 1)
+        else:
+            _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, omega, coarse_sweeps)
+        for j in range(L - 1 - first):
+            l = L - 2 - j
+            of, rf, ro = _level(geo, l0 + l)
+            oc, rc, _ = _level(geo, l0 + l + 1)
+            _up(dim, False, False, gs, nu, rows, ro, count[l0 + l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
 
 
 @ti.kernel
@@ -314,22 +323,28 @@ def _collect_rows(off: ti.i32, nrows: ti.i32, nx: ti.i32, mtype: ti.types.ndarra
 
 
 class ActiveRows:
-    """Per level, the x-rows that hold unknowns: a V-cycle visits only them. The rows left out must
-    hold x = r = 0 (prolongation and restriction read them), which `build` arranges by clearing the
-    V-cycle's x and r, so build once per operator, after its levels are typed."""
+    """Per level of one or more independent hierarchies (e.g. one per velocity component, their levels
+    in one flat array: `ActiveRows(levels_u, levels_v, ...)`), the x-rows that hold unknowns: a
+    V-cycle visits only them. The rows left out must hold x = r = 0 (prolongation and restriction read
+    them), which `build` arranges by clearing the V-cycle's x and r, so build once per operator,
+    after its levels are typed."""
 
-    def __init__(self, levels):
-        self.levels = levels
+    def __init__(self, levels, *more):
+        self.hierarchies = [list(h) for h in (levels,) + more]
+        self.levels = [lv for h in self.hierarchies for lv in h]
         self.offs, total = [], 0
-        for off, res in levels:
+        for off, res in self.levels:
             self.offs.append(total)
             total += int(res[1]) * int(res[2])
         self.rows = ti.ndarray(ti.i32, max(total, 1))
-        self.count = ti.ndarray(ti.i32, len(levels))
-        self.geo = ti.ndarray(ti.i32, (len(levels), 5))  # per level: offset, res, first row (for _mg_tail)
-        self.geo.from_numpy(np.array([[off, *[int(v) for v in res], ro] for (off, res), ro in zip(levels, self.offs)],
-                                     dtype=np.int32).reshape(len(levels), 5))
-        self.n = [0] * len(levels)
+        self.count = ti.ndarray(ti.i32, len(self.levels))
+        self.n = [0] * len(self.levels)
+        self.geo = ti.ndarray(ti.i32, (len(self.levels), 5))  # per level: offset, res, first row (for _mg_tail)
+        self.geo.from_numpy(np.array([[off, *[int(v) for v in res], ro] for (off, res), ro in
+                                      zip(self.levels, self.offs)], dtype=np.int32).reshape(len(self.levels), 5))
+        self.start = np.cumsum([0] + [len(h) for h in self.hierarchies])[:-1].tolist()  # each one's finest level
+        self.hier = ti.ndarray(ti.i32, (len(self.hierarchies), 3))  # start, level count, first serial level
+        self._hier = None
 
     def build(self, mtype, x, r) -> None:
         for l, (off, res) in enumerate(self.levels):
@@ -338,36 +353,50 @@ class ActiveRows:
         x.fill(0.0)
         r.fill(0.0)
 
+    def cells(self, level: int) -> int:
+        """The cells a pass over `level` (an index into `levels`) visits: its active rows in full."""
+        return self.n[level] * int(self.levels[level][1][0])
 
-def vcycle(dim: int, levels, arrays, par, nu: int, omega: float, coarse_sweeps: int, active: ActiveRows,
+    def _serial_from(self, first: list) -> None:
+        """Tell _mg_tail where each hierarchy's serial levels begin (uploaded only when that changes)."""
+        h = np.array([[s, len(lv), f] for s, lv, f in zip(self.start, self.hierarchies, first)], dtype=np.int32)
+        if self._hier is None or not np.array_equal(h, self._hier):
+            self.hier.from_numpy(h)
+            self._hier = h
+
+
+def vcycle(dim: int, arrays, parallel_cells: int, nu: int, omega: float, coarse_sweeps: int, active: ActiveRows,
            gs: bool = False, flat: bool = False) -> None:
-    """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle over `levels` [(offset, res3), ...]
-    (one Jacobi step when there is a single level). `arrays` = (mtype, diag, wlo, mx, mb, mr);
-    `par(level)` says whether that level's loops run in parallel; `active`: the levels' rows that hold
-    unknowns (built for this operator); `gs`: red-black Gauss–Seidel smoothing (ω unused), else
-    damped Jacobi; `flat`: one thread per cell (GPUs), not per row."""
-    L, scale = len(levels), 4.0 / 2 ** dim
-    if L == 1:
-        _mg_tail(dim, bool(gs), nu, 0, 1, active.geo, active.rows, active.count, *arrays, 1.0, scale, 1.0, 1)
-        return
+    """mx ← M⁻¹ mb on the finest level of each of `active`'s hierarchies: one symmetric V-cycle (one
+    Jacobi step where a hierarchy has a single level). `arrays` = (mtype, diag, wlo, mx, mb, mr); a
+    level's loops run in parallel where they visit ≥ `parallel_cells` cells (the finest levels, one
+    launch each per hierarchy), the coarser ones serially, every hierarchy's in one launch (_mg_tail);
+    `gs`: red-black Gauss–Seidel smoothing (ω unused), else damped Jacobi; `flat`: one thread per
+    cell (GPUs), not per row, every level in parallel."""
+    scale = 4.0 / 2 ** dim
     rows, ro, nr = active.rows, active.offs, active.n
-    # the levels whose loops run in parallel (the finest ones) one launch each, the rest in one serial launch
-    npar = L - 1 if flat else 0
-    while npar < L - 1 and par(npar):
-        npar += 1
-    for l in range(npar):
-        (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_down(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc,
-                 *arrays, omega, scale)
+    firsts = []
+    for s, lv in zip(active.start, active.hierarchies):
+        npar = 0
+        while npar < len(lv) - 1 and (flat or active.cells(s + npar) >= parallel_cells):
+            npar += 1
+        firsts.append(npar)
+        for l in range(s, s + npar):
+            (of, rf), (oc, rc) = active.levels[l], active.levels[l + 1]
+            _mg_down(dim, True, bool(flat), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc,
+                     *arrays, omega, scale)
     if flat:
-        off, res = levels[-1]
-        _mg_coarsest(dim, off, res, *arrays, omega, coarse_sweeps)
+        for s, lv, npar in zip(active.start, active.hierarchies, firsts):
+            off, res = lv[-1]
+            _mg_coarsest(dim, off, res, *arrays, omega if len(lv) > 1 else 1.0, coarse_sweeps if len(lv) > 1 else 1)
     else:
-        _mg_tail(dim, bool(gs), nu, npar, L, active.geo, rows, active.count, *arrays, omega, scale, omega,
-                 coarse_sweeps)
-    for l in range(npar - 1, -1, -1):
-        (of, rf), (oc, rc) = levels[l], levels[l + 1]
-        _mg_up(dim, par(l), bool(flat), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
+        active._serial_from(firsts)
+        _mg_tail(dim, bool(gs), nu, len(firsts) > 1, len(firsts), active.hier, active.geo, rows, active.count,
+                 *arrays, omega, scale, coarse_sweeps)
+    for s, npar in zip(active.start, firsts):
+        for l in range(s + npar - 1, s - 1, -1):
+            (of, rf), (oc, rc) = active.levels[l], active.levels[l + 1]
+            _mg_up(dim, True, bool(flat), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
 
 
 def hierarchy(res, offset: int = 0, max_levels: int = 12, dim: int = 3) -> tuple[list, int]:
