@@ -60,5 +60,7 @@ def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: fl
                  camera=dict(nozzle=True),
                  # honey's grid-scale capillary waves are overdamped (μ/√(ρσΔx) ≈ 180): the explicit
                  # jump is stable up to μΔx/σ ≈ 0.9 s, far above Brackbill's 1.9 ms (22 substeps a frame)
-                 # the coupled Stokes solve: the split step folds the rope, this one coils it (docstring)
-                 solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes"})
+                 # the coupled Stokes solve: the split step folds the rope, this one coils it (docstring);
+                 # emitted particles jittered by 0.1·d0 from --seed: the nozzle's lattice is mirror-symmetric,
+                 # and a symmetric rope chose to fold or coil from round-off (docstring)
+                 solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1"})

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -23,9 +24,10 @@ import numpy as np
 from .errors import ConfigError
 
 REF = "taichi_sheets_ref"
-# the simulated time before the timed substeps: the crown's wall is up; the drop has started; the honey
-# rope has landed and piles up
-WARM = {"crown": lambda scene: 4.0 / scene.fps, "drop": lambda scene: 0.01, "honey": lambda scene: 0.5}
+# per scene, its dimension and the simulated time before the timed substeps: the crown's wall is up; the
+# drop has started; the honey rope has landed and piles up; the (2D) dam-break front runs along the floor
+WARM = {"crown": (3, lambda scene: 4.0 / scene.fps), "drop": (3, lambda scene: 0.01),
+        "honey": (3, lambda scene: 0.5), "dam-break": (2, lambda scene: 0.2)}
 
 
 def _export(rev: str, root: Path, into: Path) -> None:
@@ -66,11 +68,12 @@ def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name:
             ref_backend._current = backend.current()      # one Taichi runtime for both
             RefSimulation = importlib.import_module(f"{REF}.solver").Simulation
             ref_config = importlib.import_module(f"{REF}.config")
-            scene = load_scene(scene_name, 3)
+            dim, warm_time = WARM[scene_name]
+            scene = load_scene(scene_name, dim)
             prm = apply_overrides(SolverParams(), scene.solver)  # the scene's own solver defaults (honey: Stokes)
             ref_prm = ref_config.apply_overrides(ref_config.SolverParams(), scene.solver)
             warm = Simulation(scene, prm, res=res_cells)
-            warm.step(WARM[scene_name](scene))
+            warm.step(warm_time(scene))
             state = warm.state()
             sims = {"this": Simulation(scene, prm, res=res_cells), rev: RefSimulation(scene, ref_prm, res=res_cells)}
             dt = 0.5 * warm.dt_limit()
@@ -111,7 +114,8 @@ def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name:
               f"{1000 * np.median(sh):5.1f} ms {100 * sh.mean() / tot.mean():6.1f} % {100 * np.median(sh / tot):10.1f} %")
     a, b = rows["this"], rows[rev]
     res["ratio_substep"] = float(np.median([x["total"] / y["total"] for x, y in zip(a, b)]))
-    res["ratio_sheet"] = float(np.median([x["sheet"] / y["sheet"] for x, y in zip(a, b)]))
+    res["ratio_sheet"] = float(np.median([x["sheet"] / y["sheet"] if y["sheet"] > 0 else math.nan
+                                          for x, y in zip(a, b)]))
     print(f"  this / {rev}, median of paired substeps: whole substep {res['ratio_substep']:.3f}, "
           f"thin-sheet stages {res['ratio_sheet']:.3f}")
     out.mkdir(parents=True, exist_ok=True)

@@ -87,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
                    "(the `peers` extra)")
     b.add_argument("--res", type=int, default=64, help="breakdown, sheets, viscosity, adaptive, stokes: cells across the longest side")
     b.add_argument("--scene", default=None, help="breakdown, adaptive: drop (default), crown or honey; sheets: sheet "
-                   "(default) or crown; compare: crown (default), drop or honey")
+                   "(default) or crown; compare: crown (default), drop, honey or dam-break (2D)")
     b.add_argument("--frames", type=int, default=20, help="sheets: frames per configuration; adaptive: frames before the timed substeps")
     b.add_argument("--rev", default="HEAD", help="compare: the git revision to run against this tree")
     b.add_argument("--substeps", type=int, default=16, help="compare: substeps per version")

@@ -250,7 +250,8 @@ class SolverParams(Validated):
     alpha_liquid: float = param(0.2, 0.0, 1.0, lo_open=True,
                                 doc="α_L: liquid-cell mass threshold as a fraction of a full cell (Eq. 15)")
     gravity: float = param(9.81, 0.0, 1000.0, unit="m/s²", doc="gravity magnitude along -y")
-    jitter: float = param(0.0, 0.0, 0.5, unit="d0", doc="random offset of seeded particles")
+    jitter: float = param(0.0, 0.0, 0.5, unit="d0", doc="random offset of seeded and emitted particles "
+                          "(per axis, drawn from --seed)")
     extrapolation_layers: int = param(4, 1, 32, unit="cells", doc="velocity extrapolation depth into air")
     max_substeps: int = param(2000, 1, 1000000, doc="substeps per frame above which the run is a blow-up")
     max_speed: float = param(1000.0, 0.0, None, lo_open=True, unit="m/s",

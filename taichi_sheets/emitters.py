@@ -1,5 +1,8 @@
 """Emitters: a nozzle releases whole lattice layers of particles as the jet advances (flux =
-speed·area), each placed where it would be had it left the nozzle mid-substep."""
+speed·area), each placed where it would be had it left the nozzle mid-substep. With `jitter` > 0
+each particle is offset by up to ±jitter·d0 per axis, drawn from (seed, nozzle, layer), so a resumed
+run repeats: the lattice disc is mirror-symmetric, and a jet that is too may keep a symmetry that
+a real pour's imperfections break (a viscous rope folds in a mirror plane rather than coil)."""
 import numpy as np
 import taichi as ti
 
@@ -32,8 +35,10 @@ def _perp_basis(n: np.ndarray) -> np.ndarray:
 
 
 class NozzleSource:
-    def __init__(self, nozzle, d0: float):
+    def __init__(self, nozzle, d0: float, jitter: float = 0.0, seed: int = 0, index: int = 0):
         self.nozzle, self.d0 = nozzle, d0
+        self.jitter, self.seed, self.index = float(jitter), int(seed), int(index)
+        self.layers = 0           # layers released so far (the jitter's stream; in the checkpoint)
         self.center = np.asarray(nozzle.center, float)
         v = np.asarray(nozzle.velocity, float)
         self.speed = float(np.linalg.norm(v))
@@ -102,4 +107,10 @@ class NozzleSource:
             return None
         travelled = p1 - self.d0 * np.arange(1, k + 1)
         pos = self.center + travelled[:, None, None] * self.normal + self.disc[None]
+        if self.jitter > 0:
+            a = self.jitter * self.d0
+            for j in range(k):
+                rng = np.random.default_rng((self.seed, self.index, self.layers + j))
+                pos[j] += rng.uniform(-a, a, size=self.disc.shape)
+        self.layers += k
         return pos.reshape(-1, self.center.size), np.asarray(nz.velocity, float) * w

@@ -94,7 +94,7 @@ class Simulation:
             self.p.level_max = max(self.p.level_max, self.adaptive.lmax)  # kernels compile for merged ones
         self.atomic = backend.uses_atomics()
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
-        self.sources = [NozzleSource(e, self.d0) for e in scene.emitters]
+        self.sources = [NozzleSource(e, self.d0, params.jitter, self.seed, i) for i, e in enumerate(scene.emitters)]
         self.sheets = Sheets(self.dim, self.grid, params.sheets, self.seed)
         self.correction = Correction(self.dim, self.grid, params.correction)
         mat = scene.material
@@ -400,6 +400,7 @@ class Simulation:
         d.update(t=np.float64(self.t), frame=np.int64(self.frame), speed=np.float64(self._speed),
                  V0=np.float64(self.pressure.V0 if self.pressure.V0 is not None else np.nan),
                  y=np.float64(self.pressure.y), phases=np.array([s.phase for s in self.sources], float),
+                 layers=np.array([s.layers for s in self.sources], np.int64),
                  emitted=np.int64(self.counters["emitted"]), sheet_steps=np.int64(self.sheets.steps),
                  substeps=np.int64(self.counters["substeps"]),
                  bubbles_entrained=np.int64(self.counters["bubbles_entrained"]),
@@ -425,6 +426,8 @@ class Simulation:
         self.pressure.y = float(d["y"])
         for s, ph in zip(self.sources, d["phases"]):
             s.phase = float(ph)
+        for s, n in zip(self.sources, d["layers"] if "layers" in d else []):
+            s.layers = int(n)
         self.counters["emitted"] = int(d["emitted"])
         self.sheets.steps = int(d["sheet_steps"]) if "sheet_steps" in d else 0
         for k in ("substeps", "bubbles_entrained", "bubbles_left"):

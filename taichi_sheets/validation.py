@@ -559,8 +559,10 @@ def coil_from_cache(run_dir, first_frame: int = 1, axis=None, slab: float | None
     Down from the nozzle in slabs one cell thick, the rope is the run of slabs whose particles lie
     within `max_spread` of their own centre; the first wider slab is the pile. The lowest rope slab gives
     the laying point (its centre: R its distance from the nozzle's axis, θ its angle) and U₁ (the
-    particles' mean downward speed there). Ω is the slope of the unwrapped θ over the frames, and the
-    rope circles when θ advances one way by more than a turn."""
+    particles' mean downward speed there). Ω is θ's advance over the frames between which it is clear
+    (the laying point off the axis, by ≤ a quarter turn: `clear_steps` their share); the rope circles
+    when θ so advances one way by more than a turn, ≥ 80 % of the steps are clear and the laying points
+    spread about as much across as along (`roundness` ≥ 0.5: a fold lays them along a line)."""
     import json
     from pathlib import Path
 
@@ -600,15 +602,28 @@ def coil_from_cache(run_dir, first_frame: int = 1, axis=None, slab: float | None
                          theta=float(np.arctan2(off[1], off[0])), U1=u1))
     if len(rows) < 3:
         return dict(rows=rows, circling=False)
-    th = np.unwrap([r["theta"] for r in rows])
     t = np.array([r["t"] for r in rows])
-    omega = float(np.polyfit(t, th, 1)[0])
-    steps = np.diff(th)
+    Rs = np.array([r["R"] for r in rows])
+    xy = Rs[:, None] * np.column_stack([np.cos([r["theta"] for r in rows]), np.sin([r["theta"] for r in rows])])
+    # a step between frames has a sense of rotation only where the laying point stays off the axis and
+    # turns by less than a quarter turn: a fold swings the laying point through the axis, where θ jumps
+    # by ~π either way (unwrapped, those jumps read as one-way turns of a folding rope)
+    dth = np.angle(np.exp(1j * np.diff([r["theta"] for r in rows])))
+    off_axis = np.minimum(Rs[:-1], Rs[1:]) >= 0.25 * np.percentile(Rs, 90)
+    clear = off_axis & (np.abs(dth) < 0.5 * np.pi)
+    steps = dth[clear]
     one_way = float(np.abs(np.sum(steps)))
-    R = float(np.median([r["R"] for r in rows]))
+    dt = np.diff(t)[clear]
+    omega = float(np.sum(steps) / np.sum(dt)) if dt.size else float("nan")
+    # roundness: the laying points' two principal spreads about the axis, minor/major (a circle 1, a fold ~0)
+    ev = np.linalg.eigvalsh(xy.T @ xy / len(xy))
+    roundness = float(np.sqrt(max(ev[0], 0.0) / ev[1])) if ev[1] > 0 else 0.0
+    R = float(np.median(Rs))
     U1 = float(np.median([r["U1"] for r in rows]))
     return dict(rows=rows, omega_rad_s=omega, R_m=R, U1_m_s=U1, turns=one_way / (2 * np.pi),
-                circling=bool(one_way > 2 * np.pi and np.mean(np.sign(steps) == np.sign(omega)) > 0.8),
+                clear_steps=float(np.mean(clear)), roundness=roundness,
+                circling=bool(one_way > 2 * np.pi and np.mean(clear) >= 0.8 and roundness >= 0.5
+                              and np.mean(np.sign(steps) == np.sign(omega)) > 0.8),
                 omega_R_over_U1=abs(omega) * R / U1 if U1 > 0 else float("nan"))
 
 

@@ -103,6 +103,29 @@ def test_a_pulsed_nozzle_beats_and_releases_the_beats_volume():
         with pytest.raises(Exception, match=next(iter(bad)) + ".*valid range"):
             Nozzle((0.1, 0.6), (2.0, 0.0), 0.05, **bad)
 
+def test_a_jittered_nozzle_breaks_the_lattices_symmetry_and_repeats_per_seed():
+    """`jitter`: emitted particles leave the lattice by ≤ jitter·d0 per axis, the same for the same seed
+    and layer (so a resumed run repeats), different for another seed; jitter 0 is the mirror-symmetric lattice."""
+    from taichi_sheets.emitters import NozzleSource
+    jet = Nozzle((0.5, 0.5, 0.5), (0.0, -1.0, 0.0), 0.1)
+    d0 = 0.01
+
+    def layers(jitter, seed, start=0):
+        src = NozzleSource(jet, d0, jitter, seed)
+        src.layers = start
+        return src.emit(0.0, 3.5 * d0)[0]  # three layers
+
+    lattice = layers(0.0, 0)
+    mirror = lattice.copy()
+    mirror[:, 0] = 1.0 - mirror[:, 0]                     # x → −x about the nozzle's axis
+    assert np.allclose(np.sort(mirror, 0), np.sort(lattice, 0))
+    a, b = layers(0.2, 0), layers(0.2, 1)
+    assert np.abs(a - lattice).max() <= 0.2 * d0 and np.abs(a - lattice).max() > 0.1 * d0
+    assert np.array_equal(a, layers(0.2, 0)) and not np.array_equal(a, b)
+    n = len(lattice) // 3
+    assert np.array_equal(layers(0.2, 0, start=1)[:n] - lattice[:n], a[n:2 * n] - lattice[n:2 * n])
+
+
 @pytest.mark.parametrize("cfl", [1.0, 2.0])
 def test_dam_break_front_matches_reference_and_leads_experiment(cfl):
     """At T = 3 the liquid's volume (Σ min(ρ, 1)) has drifted by −0.09 % at CFL 1 and −0.76 % at CFL 2

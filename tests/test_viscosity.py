@@ -231,13 +231,14 @@ def test_cg_on_the_unknowns_span_is_the_whole_vectors_cg_bit_for_bit():
 
 @pytest.mark.parametrize("coupling", ["split", "stokes"])
 def test_a_resumed_viscous_run_is_the_same_run(coupling):
-    """The warm start's last δ (and the coupled solve's last (δ, q)) travels in the checkpoint: 2 frames,
-    save, 2 more in a new Simulation = 4 frames in one, bit for bit."""
+    """The warm start's last δ (and the coupled solve's last (δ, q)) travels in the checkpoint, as does
+    the jittered nozzle's layer count: 2 frames, save, 2 more in a new Simulation = 4 frames in one, bit
+    for bit."""
     from taichi_sheets.scene import Nozzle
     mat = Liquid("honey", 1420.0, 150.0, 0.0)
     scene = Scene("pour", 2, (0.04, 0.05), emitters=[Nozzle((0.02, 0.045), (0.0, -0.04), 0.005)], material=mat,
                   frames=24, fps=24)
-    prm = apply_overrides(SolverParams(), {"viscosity.coupling": coupling})
+    prm = apply_overrides(SolverParams(), {"viscosity.coupling": coupling, "jitter": "0.1"})  # the nozzle's too
     a = Simulation(scene, prm, res=32)
     for _ in range(4):
         a.step(1 / 24)
@@ -285,9 +286,12 @@ def test_honey_scene_pours_a_hanging_viscous_rope():
     assert st["max_speed"] < 2 * sc.params["nozzle_speed"]  # it hangs from the nozzle, not free-falling
 
 
-def test_the_coil_measure_reads_a_known_laying_point(tmp_path):
+@pytest.mark.parametrize("laying", ["coil", "fold"])
+def test_the_coil_measure_reads_a_known_laying_point(tmp_path, laying):
     """validation.coil_from_cache on a synthetic cache: a rope (radius 2 mm) hanging from a nozzle whose
-    lowest part circles the axis at R = 4 mm, Ω = 6 rad/s, falling at 0.05 m/s, above a wide pile."""
+    lowest part circles the axis at R = 4 mm, Ω = 6 rad/s, falling at 0.05 m/s, above a wide pile; or
+    folds: swings along a line through the axis, 7 mm out and back in each half period (the honey
+    runs' laying point did: θ jumps by π at the axis, which an unwrapped θ read as a one-way turn)."""
     from taichi_sheets.io import write_json, write_ply
     from taichi_sheets.validation import coil_from_cache
     dx, fps, R, om, U = 1e-3, 24.0, 0.004, 6.0, 0.05
@@ -300,7 +304,12 @@ def test_the_coil_measure_reads_a_known_laying_point(tmp_path):
         th = om * frame / fps
         ys = np.linspace(0.012, 0.045, 200)
         lean = np.clip((0.03 - ys) / 0.018, 0.0, 1.0)            # the rope leans out towards its laying point
-        cen = c[[0, 2]] + lean[:, None] * R * np.array([np.cos(th), np.sin(th)])
+        if laying == "coil":
+            out = R * np.array([np.cos(th), np.sin(th)])
+        else:                                                     # along the diagonal, out and back each π
+            out = 0.007 * (th % np.pi) / np.pi * np.array([1.0, 1.0]) / np.sqrt(2) * (1 if th % (2 * np.pi) < np.pi
+                                                                                        else -1)
+        cen = c[[0, 2]] + lean[:, None] * out
         rope = np.column_stack([cen[:, 0], ys, cen[:, 1]]) + rng.uniform(-1.2e-3, 1.2e-3, (200, 3)) * [1, 0, 1]
         pile = np.column_stack([rng.uniform(0.002, 0.018, 400), rng.uniform(0.0, 0.011, 400),
                                 rng.uniform(0.002, 0.018, 400)])
@@ -309,7 +318,10 @@ def test_the_coil_measure_reads_a_known_laying_point(tmp_path):
         v[:200, 1] = -U
         write_ply(tmp_path / "particles" / f"{frame:04d}.ply", x, v, 1e-4, 1.0, 0)
     r = coil_from_cache(tmp_path)
-    assert r["circling"], r
+    if laying == "fold":
+        assert not r["circling"] and r["roundness"] < 0.1 and r["turns"] < 0.5, r
+        return
+    assert r["circling"] and r["roundness"] > 0.9, r
     assert abs(r["omega_rad_s"] - om) <= 0.05 * om, r
     assert abs(r["R_m"] - R) <= 0.15 * R, r
     assert abs(r["U1_m_s"] - U) <= 1e-6, r

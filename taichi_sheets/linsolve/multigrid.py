@@ -11,7 +11,9 @@ once, not per level. The caller builds each level's types and stencil.
 
 The loops run over x-rows (parallel over rows, serial along x): a cell's coordinates then come from
 its row, not from integer divisions of its flat index (those divisions were most of a pass's cost),
-and only the rows that hold unknowns are visited (`ActiveRows`).
+and only the rows that hold unknowns are visited (`ActiveRows`). A launch costs ~0.1–0.2 ms of
+Python on the CPU, so the levels too small to be worth parallel loops run in one serial launch
+(`_mg_tail`), with several independent hierarchies (the velocity components) side by side in it.
 """
 import numpy as np
 import taichi as ti
