@@ -80,14 +80,21 @@ def _faces(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(
     for c in range(ncells(dim, res)):
         I = unlin(dim, c, res)
         d = 0.0
+        wet = False  # a face of the cell holds liquid (V_f > 0)
         if ctype[c] == LIQUID:
             for a in ti.static(range(dim)):
                 e = unit(dim, a)
                 for side in ti.static(range(2)):
                     F = I + e * side
                     if _open(dim, w, F, a, res):
-                        d += w[F][a] * w[F][a] * minv[_fidx(dim, F, a, resf)]
-        pmask[c] = 1 if d > 0.0 else 0
+                        fi = _fidx(dim, F, a, resf)
+                        d += w[F][a] * w[F][a] * minv[fi]
+                        if vf[fi] > 0.0:
+                            wet = True
+        # a liquid cell none of whose faces holds liquid is a droplet below the grid's scale (a few
+        # particles at a rope's tip): its pressure, pushed by σκ through faces of the floor's mass 10⁻³,
+        # drove 24 m/s into a 0.05 m/s honey rope; it has none here and moves with the stress around it
+        pmask[c] = 1 if d > 0.0 and wet else 0
     for f in range(ncells(dim, resf)):
         I = unlin(dim, f, resf)
         for a in ti.static(range(dim)):
