@@ -559,7 +559,8 @@ def coil_from_cache(run_dir, first_frame: int = 1, axis=None, slab: float | None
     Down from the nozzle in slabs one cell thick, the rope is the run of slabs whose particles lie
     within `max_spread` of their own centre; the first wider slab is the pile. The lowest rope slab gives
     the laying point (its centre: R its distance from the nozzle's axis, θ its angle) and U₁ (the
-    particles' mean downward speed there). Ω is θ's advance over the frames between which it is clear
+    particles' mean speed there: the rope's own speed, which the plate takes up as Ω·R; its downward
+    part alone is less where the rope bends over onto the coil, 0.057 against 0.069 m/s). Ω is θ's advance over the frames between which it is clear
     (the laying point off the axis, by ≤ a quarter turn: `clear_steps` their share); the rope circles
     when θ so advances one way by more than a turn, ≥ 80 % of the steps are clear and the laying points
     spread about as much across as along (`roundness` ≥ 0.5: a fold lays them along a line)."""
@@ -583,7 +584,7 @@ def coil_from_cache(run_dir, first_frame: int = 1, axis=None, slab: float | None
             continue
         el = read_ply(f)
         x = np.stack([el["x"], el["y"], el["z"]], 1).astype(float)
-        vy = np.asarray(el["vy"], float)
+        speed = np.linalg.norm(np.stack([el["vx"], el["vy"], el["vz"]], 1).astype(float), axis=1)
         y = x[:, 1]
         last = None
         for ylo in np.arange(y.max() - h, 0.0, -h):
@@ -593,7 +594,7 @@ def coil_from_cache(run_dir, first_frame: int = 1, axis=None, slab: float | None
             cen = x[s][:, [0, 2]].mean(0)
             if np.hypot(*(x[s][:, [0, 2]] - cen).T).max() > max_spread:
                 break
-            last = (ylo, cen, -float(vy[s].mean()))
+            last = (ylo, cen, float(speed[s].mean()))
         if last is None:
             continue
         ylo, cen, u1 = last
