@@ -1,5 +1,5 @@
 """Thick honey poured from a nozzle onto a plate (the domain's floor): a viscous rope falls a few
-centimetres, piles up, buckles and folds over (SPEC §11).
+centimetres, piles up, buckles and coils (SPEC §11).
 
 Defaults: 50 Pa·s (honey at ~14 °C), a 4 mm nozzle, 0.63 mL/s (5 cm/s at the nozzle), a 4 cm fall onto
 the floor of a 2 cm wide domain. ν = μ/ρ ≈ 0.035 m²/s, so the rope's length scale (ν²/g)^(1/3) ≈ 5 cm is
@@ -9,21 +9,20 @@ its own speed, Ω·R = U₁. The nozzle holds the liquid in its mouth (the rope 
 no-slip; surface tension is on too (grid Bond number ≈ 0.2) and its capillary limit sets the substep.
 At the default 48 cells across the 4.6 cm height the nozzle is 4.2 cells across.
 
-Draft: the rope buckles by ~1 s and lays itself down on its pile, coiling in some runs and folding in others.
-The scene uses the coupled Stokes solve (`viscosity.coupling=stokes`: MINRES on the velocity–pressure saddle
-point), which balances the rope's viscous normal stress against σκ at its surface as one condition; Larionov et
-al. 2017 find decoupled schemes fail to coil, and here the split step (`--set viscosity.coupling=split`) folded in
-every run (`validation.coil_from_cache`: Ω·R/U₁ 0.18–0.56, ≤ 0.56 of a turn; also in a domain twice as wide). With
-the coupled solve, measured from frame 24 / 30 / 36 to 48 (session 13): a run with a cold-started solve coiled,
-Ω = 10.5 rad/s, R = 4.2 mm, U₁ = 0.049 m/s, Ω·R/U₁ = 0.89 / 0.91 / 0.72 over 1.36 / 1.36 / 0.85 turns
-(`circling` from frame 30); the default (warm-started: the same physics, solutions equal to the solver's
-tolerance) folded, Ω·R/U₁ = 0.42 / 0.28 / 0.33, 0.39 of a turn; with a 10× tighter tolerance one run coiled from
-1.5 s (0.99, 1.27 turns) and one folded: at 4 cells across the rope the coil is not robust yet (the open
-viscosity issue). At res 64 (5.6 cells across; 14 min 51 s without pictures) one run coiled from 1 s: Ω = 9.8 rad/s,
-R = 4.6 mm, U₁ = 0.055 m/s, Ω·R/U₁ = 0.83 / 0.83 / 0.63 from frame 24 / 30 / 36, 1.43 turns, `circling`. Air is entrained where the rope folds onto the pile (`entrain`, a look
-parameter): ~60 bubbles of 0.4 mm by 2 s. The grid's capillary waves are overdamped (μ/√(ρσΔx) ≈ 180), so the
-scene lifts the capillary limit (`solver`); `run honey` takes 9 min 19 s here (2-core CPU, with pictures; the
-split step 5 min 32 s). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and only piles up.
+The rope buckles by ~1 s and coils on its pile. The scene uses the coupled Stokes solve
+(`viscosity.coupling=stokes`: MINRES on the velocity–pressure saddle point), which balances the rope's viscous
+normal stress against σκ at its surface as one condition (Larionov et al. 2017 find decoupled schemes fail to
+coil). Its emitted particles are jittered by 0.1·d0 (`jitter`, drawn from `--seed`): the nozzle's lattice disc in
+the square domain is mirror-symmetric, a fold keeps a mirror plane and a coil does not, and without the jitter
+every run, at res 48 and 64, warm- or cold-started, folded in the domain's diagonal plane (roundness ≤ 0.5,
+≤ 0.65 of a turn; the split step, `--set viscosity.coupling=split`, folded too). Measured with
+`validation.coil_from_cache` from frame 24 (1 s) to 48, seeds 0 / 1 (session 14): at res 48 Ω = 12.5 / 14.4 rad/s,
+R = 5.6 / 5.6 mm, U₁ = 0.068 m/s, Ω·R/U₁ = 1.03 / 1.18 over 1.9 / 2.3 turns, circling (from frame 36: 1.14 /
+1.30); at res 64 Ω = 12.9 / 13.6 rad/s, R = 5.4 / 5.1 mm, Ω·R/U₁ = 1.02 / 1.03 over 2.1 / 2.2 turns (from frame
+36: 1.22 / 1.24): the coil tightens and speeds up as the pile grows. Air is entrained where the rope lays
+itself onto the pile (`entrain`, a look parameter): ~60 bubbles of 0.4 mm by 2 s. The grid's capillary waves are overdamped (μ/√(ρσΔx) ≈ 180), so the
+scene lifts the capillary limit (`solver`); `run honey` takes 4 min 29 s here (2-core CPU, with
+pictures; 62 MINRES iterations a substep). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and only piles up.
 """
 import math
 
@@ -31,14 +30,14 @@ from taichi_sheets.materials import HONEY, Liquid
 from taichi_sheets.scene import Bubbles, Nozzle, Scene
 from taichi_sheets.shapes import Box
 
-SUMMARY = "honey (50 Pa·s) poured from a 4 mm nozzle falls 4 cm onto a plate, buckles and folds (draft)"
+SUMMARY = "honey (50 Pa·s) poured from a 4 mm nozzle falls 4 cm onto a plate, buckles and coils"
 
 
 def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: float = 6.3e-7, fall: float = 0.04,
           width: float = 0.02, pour_time: float = 10.0, bubble_radius: float = 4e-4, entrain: float = 0.5) -> Scene:
     """Honey `viscosity` (Pa·s), `nozzle` diameter (m), `flow` rate (m³/s), the `fall` from nozzle to
     plate (m), the domain `width` (m), pouring for `pour_time` s; air bubbles of `bubble_radius` (m)
-    trapped where the rope folds onto its pile, `entrain` the share of the squeezed-out air that stays."""
+    trapped where the rope lays itself onto its pile, `entrain` the share of the squeezed-out air that stays."""
     if not 0 < nozzle < width:
         raise ValueError(f"nozzle = {nozzle} m is out of range: valid range (0, width = {width}) m")
     if not flow > 0:
@@ -60,7 +59,6 @@ def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: fl
                  camera=dict(nozzle=True),
                  # honey's grid-scale capillary waves are overdamped (μ/√(ρσΔx) ≈ 180): the explicit
                  # jump is stable up to μΔx/σ ≈ 0.9 s, far above Brackbill's 1.9 ms (22 substeps a frame)
-                 # the coupled Stokes solve: the split step folds the rope, this one coils it (docstring);
-                 # emitted particles jittered by 0.1·d0 from --seed: the nozzle's lattice is mirror-symmetric,
-                 # and a symmetric rope chose to fold or coil from round-off (docstring)
+                 # the coupled Stokes solve (the split step folds the rope); emitted particles jittered by
+                 # 0.1·d0 from --seed: with the nozzle's mirror-symmetric lattice every run folded (docstring)
                  solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1"})

@@ -19,7 +19,7 @@ is eliminated (its block is the diagonal V_f):
 an SPD system in y (`viscosity.stokes_solver=cg`: Jacobi-preconditioned CG, the reference; ~1200
 iterations a substep on the honey scene, which it often ended unconverged at 2000). The default keeps u
 and solves the saddle point in (δ = u − u*, q) by MINRES with a block-diagonal V-cycle preconditioner
-(`_kscale`'s block comment): 60–90 iterations there, 7× faster than the dual, the same velocities
+(`_kscale`'s block comment): 60–90 iterations there, 13.6× faster than the dual, the same velocities
 (test). G is the pressure gradient on faces, w(q_I − q_{I−e});
 the air cells' pressure is the known σκ (surface tension's jump), moved into u** = u* − V⁻¹·(its
 force). The liquid fraction V_f plays the ghost-fluid θ at the surface (both are the liquid's share
