@@ -10,7 +10,6 @@ version's mean and median substep and thin-sheet share, and the median of the pa
 from __future__ import annotations
 
 import importlib
-import json
 import math
 import shutil
 import subprocess
@@ -55,7 +54,7 @@ def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name:
         raise ConfigError(f"--scene {scene_name!r}: bench compare runs {', '.join(WARM)}")
 
     from . import backend
-    from .bench import SHEET_STAGES, _machine
+    from .bench import SHEET_STAGES, _machine, _save
     from .config import SolverParams, apply_overrides
     from .scenes import load_scene
     from .solver import Simulation
@@ -118,9 +117,6 @@ def compare(out: Path, rev: str, res_cells: int, substeps: int = 16, scene_name:
                                           for x, y in zip(a, b)]))
     print(f"  this / {rev}, median of paired substeps: whole substep {res['ratio_substep']:.3f}, "
           f"thin-sheet stages {res['ratio_sheet']:.3f}")
-    out.mkdir(parents=True, exist_ok=True)
     safe = "".join(c if c.isalnum() else "_" for c in rev)
-    path = out / f"compare_{safe}_{scene_name}_{res_cells}.json"
-    path.write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {path}")
+    _save(out, f"compare_{safe}_{scene_name}_{res_cells}.json", res)
     return res

@@ -14,6 +14,15 @@ from pathlib import Path
 from . import __version__, backend
 
 
+def _save(out: Path, name: str, res: dict) -> Path:
+    """One benchmark's results as benchmarks/results-style JSON (out/name); prints where."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / name
+    path.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"results: {path}")
+    return path
+
+
 def _machine(arch: str) -> dict:
     import os
     return {"arch": arch, "cpu_count": os.cpu_count(), "platform": platform.platform(),
@@ -168,10 +177,7 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
           f"{100 * res['sheet_stages_share_median']:.1f} %)")
     for k, v in stages_extra.items():
         print(f"  {k}: {1000 * v:.1f} ms")
-    out.mkdir(parents=True, exist_ok=True)
-    name = f"breakdown_3d_{scene_name}_{res_cells}_{arch}.json"
-    (out / name).write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / name}")
+    _save(out, f"breakdown_3d_{scene_name}_{res_cells}_{arch}.json", res)
     return res
 
 
@@ -335,9 +341,7 @@ def render(out: Path, arch: str, levels=(24, 32, 48), spp: int = 16) -> dict:
     for r in rows:
         print(f"{r['res']:>4} {r['particles']:>9} {r['field_nodes']:>11} {r['field_s']:>8.2f} {r['mesh_s']:>7.2f} "
               f"{r['faces']:>8} {r['render_640x360_s']:>9.2f} {r['render_1280x720_s']:>10.2f}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"render_{arch}.json").write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / f'render_{arch}.json'}")
+    _save(out, f"render_{arch}.json", res)
     return res
 
 
@@ -415,10 +419,7 @@ def adaptive(out: Path, res_cells: int, arch: str, frames: int | None = None, su
     for st in sorted(set(stages["off"]) | set(stages["on"]), key=lambda q: -stages["off"].get(q, 0.0)):
         print(f"    {st:12s} {1000 * stages['off'].get(st, 0.0):8.1f} {1000 * stages['on'].get(st, 0.0):8.1f} ms")
     print(f"  surfaces' mean distance: {dist:.3f} Δx")
-    out.mkdir(parents=True, exist_ok=True)
-    name = f"adaptive_{scene_name}_{res_cells}_{arch}.json"
-    (out / name).write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / name}")
+    _save(out, f"adaptive_{scene_name}_{res_cells}_{arch}.json", res)
     return res
 
 
@@ -456,10 +457,7 @@ def stokes(out: Path, res_cells: int, arch: str, settle: float = 1.0, substeps: 
         print(f"  {1000 * r['cg_s']:8.0f} {r['cg_iters']:5d} {str(r['cg_converged']):>5} {1000 * r['minres_s']:10.0f} "
               f"{r['minres_iters']:5d} {r['max_diff']:15.2e} {r['faces_over_1pct']:5d}/{r['faces']}")
     print(f"  median: CG {1000 * med['cg_s']:.0f} ms, MINRES {1000 * med['minres_s']:.0f} ms: {res['speedup']:.1f}x faster")
-    out.mkdir(parents=True, exist_ok=True)
-    name = f"stokes_honey_{res_cells}_{arch}.json"
-    (out / name).write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / name}")
+    _save(out, f"stokes_honey_{res_cells}_{arch}.json", res)
     return res
 
 
@@ -549,10 +547,7 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
         print(f"\n{case['case']} ({case['reference']})")
         for r in case["rows"]:
             print(f"  res {r['res']:>4}  error {r['error']:.3e}  wall {r['wall_s']:.2f} s  CG iterations {r['cg_iters']}")
-    out.mkdir(parents=True, exist_ok=True)
-    name = f"viscosity_{res_cells}_{arch}.json"
-    (out / name).write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / name}")
+    _save(out, f"viscosity_{res_cells}_{arch}.json", res)
     return res
 
 
@@ -595,7 +590,5 @@ def tension(out: Path, quick: bool, arch: str) -> dict:
         for r in case["rows"]:
             extra = ", ".join(f"{k} {v:.3g}" for k, v in r.items() if k not in ("res", "error", "wall_s"))
             print(f"  res {r['res']:>4}  error {r['error']:.3e}  wall {r['wall_s']:.2f} s  ({extra})")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"tension_{arch}.json").write_text(json.dumps(res, indent=2) + "\n")
-    print(f"results: {out / f'tension_{arch}.json'}")
+    _save(out, f"tension_{arch}.json", res)
     return res

@@ -581,11 +581,7 @@ class StokesSolver:
         mr, t = self.mr, self.t
         # the loops visit only the unknown faces' box (a rope fills ~1/3 of the honey grid's) and the
         # samples that read them, the box grown by one, as the viscous solve's (viscosity.py)
-        flo, fhi = v._unknown_box(self.minv)
-        fs = tuple(h - l for l, h in zip(flo, fhi))
-        slo = tuple(max(c - 1, 0) for c in flo)
-        cs = tuple(max(min(h + 1, g.res3[a]) - slo[a], 0) for a, h in enumerate(fhi))
-        es = tuple(max(min(h + 1, v.resf[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        flo, _, fs, slo, cs, es = v._loop_boxes(g.res3, self.minv)
         t.fill(0.0)
 
         def operator(x, out, rhs=False):

@@ -594,6 +594,16 @@ class ViscositySolver:
             return (0, 0, 0), (0, 0, 0)
         return tuple(lo), tuple(hi)
 
+    def _loop_boxes(self, res_c, diag=None) -> tuple:
+        """The unknown faces' box [flo, fhi), its size fs, and the strain samples the unknowns read: the
+        box grown by one, from slo, cs cells and es edges (clipped to the grid of res_c cells)."""
+        flo, fhi = self._unknown_box(diag)
+        fs = tuple(h - l for l, h in zip(flo, fhi))
+        slo = tuple(max(v - 1, 0) for v in flo)
+        cs = tuple(max(min(h + 1, res_c[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        es = tuple(max(min(h + 1, self.resf[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        return flo, fhi, fs, slo, cs, es
+
     def set_hold(self, idx=None, val=None) -> None:
         """Hold these flat face indices at these velocities in every solve (None: hold nothing)."""
         mask = np.zeros(self.n, np.int32)
@@ -647,12 +657,7 @@ class ViscositySolver:
             _hold(dim, g.u, self.hold_mask, self.hold_val, self.resf, self.diag)
         umax = float(_gather(dim, g.u, self.diag, self.resf, self.ustar))
         cg = self.cg
-        flo, fhi = self._unknown_box()
-        fs = tuple(h - l for l, h in zip(flo, fhi))
-        slo = tuple(max(v - 1, 0) for v in flo)  # stresses the unknowns read: the box grown by one
-        res_c, res_f = g.res3, self.resf
-        cs = tuple(max(min(h + 1, res_c[a]) - slo[a], 0) for a, h in enumerate(fhi))
-        es = tuple(max(min(h + 1, res_f[a]) - slo[a], 0) for a, h in enumerate(fhi))
+        flo, fhi, fs, slo, cs, es = self._loop_boxes(g.res3)  # stresses the unknowns read: the box grown by one
         cg.b.fill(0.0)
         cg.As.fill(0.0)  # never written outside the box: CG's updates there must see zeros
         _stress(dim, lap, self.ustar, g.w, self.vcm, self.ve, g.res3, self.resf, slip, self.tc, self.te, slo, cs, es)
