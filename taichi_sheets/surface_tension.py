@@ -96,31 +96,45 @@ WIDE = 2   # the fit takes (2·WIDE + 1)^(d−1) columns across it
 @ti.func
 def _column(dim: ti.template(), rho: ti.template(), I, a: ti.template(), s, res):
     """Liquid in the column of 2·HALF + 1 cells along a through I (cells), and whether it is a
-    height: inside the domain, one crossing of ρ = ½, liquid (ρ ≥ ½) on the side −s (s the sign of
-    the normal's a-component) at least two cells deep, air (ρ < ½) two cells out. The sum of ρ over
-    the cells within 1.5 cells of the surface is exact for any particle layout (a particle's B-spline
-    weights sum to one along the column: Σ_j CDF(z − j) = z + const) and linear in the particles'
-    positions; the cells deeper than that count 1, which keeps the bulk's noise in ρ out."""
+    height: a crossing of ρ = ½, liquid (ρ ≥ ½) on the side −s (s the sign of the normal's
+    a-component) at least two cells deep, air (ρ < ½) at least two cells out. The sum of ρ over the cells
+    within 1.5 cells of the surface is exact for any particle layout (a particle's B-spline weights
+    sum to one along the column: Σ_j CDF(z − j) = z + const) and linear in the particles' positions;
+    the cells deeper than that count 1, which keeps the bulk's noise in ρ out. A column may leave the
+    domain (_along): the surface within HALF cells of a wall then keeps its heights, where cut off it
+    fell back to the level set's κ, a few % off the heights' on the rest of the same drop, and that
+    one-sided difference pulled a drop 4 cells from a wall towards it (1.5 mm in 0.24 s: 5 mm drop, 8
+    cells across, Oh = 10)."""
     h = 0.0
-    ok = I[a] >= HALF and I[a] + HALF < res[a]
+    q = -1               # the last cell (from the liquid end, m = 0..2·HALF) of the first run with ρ ≥ ½
+    r = 2 * HALF + 1     # the first cell with ρ ≥ ½ again beyond it (another body)
+    for m in range(2 * HALF + 1):  # runtime loops: unrolled, the 3D stencil took minutes to compile
+        if _along(dim, rho, I, a, s * (m - HALF), res, q == m - 1) >= 0.5:
+            if q == m - 1:
+                q = m
+            elif r > m:
+                r = m
+    ok = q >= 2 and q <= 2 * HALF - 2 and r >= q + 3
+    # liquid beyond the air gap ends the column halfway across the gap, at the mirror plane between two bodies
+    end = 2 * HALF if r > 2 * HALF else (q + r) // 2
     if ok:
-        q = -1  # the last cell (from the liquid end, m = 0..2·HALF) with ρ ≥ ½
-        for m in range(2 * HALF + 1):  # runtime loops: unrolled, the 3D stencil took minutes to compile
-            J = I
-            J[a] += (m - HALF) * s
-            if rho[lin(dim, J, res)] >= 0.5:
-                if q == m - 1:
-                    q = m
-                else:
-                    ok = False  # liquid beyond air: no single crossing
-        if q < 2 or q > 2 * HALF - 2:
-            ok = False
-        if ok:
-            for m in range(2 * HALF + 1):
-                J = I
-                J[a] += (m - HALF) * s
-                h += 1.0 if m < q - 1 else ti.min(rho[lin(dim, J, res)], 1.0)
+        for m in range(end + 1):
+            h += 1.0 if m < q - 1 else ti.min(_along(dim, rho, I, a, s * (m - HALF), res, m <= q), 1.0)
     return h, ok
+
+
+@ti.func
+def _along(dim: ti.template(), rho: ti.template(), I, a: ti.template(), k, res, liquid_side):
+    """ρ of the cell k cells along a from I. Beyond a wall: on the liquid's side of the column's crossing
+    the mirror image (the free-slip wall is a mirror plane, as in _stencil: liquid lying on a floor
+    continues below it), on the air's side none (ρ = 0): the real cells' ρ holds this body's tails but
+    not its image's, and reading them twice (mirrored) bent the heights of a drop 3 cells from a wall."""
+    J = I
+    J[a] += k
+    v = 0.0
+    if liquid_side or (J[a] >= 0 and J[a] < res[a]):
+        v = rho[lin(dim, _mirror(dim, J, res), res)]
+    return v
 
 
 @ti.func
@@ -132,6 +146,7 @@ def _mirror(dim: ti.template(), J, res):
             J[b] = -1 - J[b]
         if J[b] >= res[b]:
             J[b] = 2 * res[b] - 1 - J[b]
+        J[b] = ti.min(ti.max(J[b], 0), res[b] - 1)  # a grid thinner than the stencil: fold once, then clamp
     return J
 
 

@@ -48,6 +48,25 @@ def test_capillary_wave_follows_prosperettis_solution():
     assert r["rms_over_a0"] <= 0.4, r
 
 
+def test_drops_near_walls_stay_where_they_are():
+    """Round drops at rest (2D, 8 cells across, no gravity) 2 and 3 cells from the side walls and 4 from
+    floor and lid: tension must not move them (a closed surface's σκn sums to zero). Measured: they
+    stay to 1e-6 m over 0.1 s; while height columns stopped at the walls (and, within 2 cells, read the
+    drop's own mirror image as liquid beyond the air) the near side's κ fell back to the level set's,
+    and each drop moved 0.36 mm towards its wall (a drop 1 cell away: 3.2 mm, onto it)."""
+    L, R, res = 0.04, 0.005, 32
+    dx = L / res
+    cs = [(2 * dx + R, 0.01), (L - 3 * dx - R, 0.01)]
+    scene = Scene("walls", 2, (L, 0.02), liquids=[LiquidBody(Sphere(c, R)) for c in cs], material=WATER)
+    sim = Simulation(scene, apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true"}), res=res)
+    for _ in range(2):
+        sim.step(0.05)
+    x = sim.p.numpy()["x"]
+    for k, c in enumerate(cs):
+        q = x[(x[:, 0] > 0.5 * L) == bool(k)]
+        assert np.abs(q.mean(0) - c).max() <= 2e-5, (k, q.mean(0) - c)   # 1.6 % of a cell
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_tiny_drops_under_strong_tension_stay_finite_with_exact_mass(dim):
     """Drops two cells across with 1 N/m (14× water's): the curvature clamp keeps them stable."""
