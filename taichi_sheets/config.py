@@ -136,6 +136,11 @@ class CorrectionParams(Validated):
     enabled: bool = param(True, choices=(True, False), doc="apply the position correction")
     stiffness: float = param(50.0, 0.0, 1000.0, unit="1/s",
                              doc="spring stiffness k (the reference program's 50; higher damps motion)")
+    reynolds_limited: bool = param(True, choices=(True, False),
+                                   doc="scale the stiffness by min(1, Re_Δ), Re_Δ = ρ·max|u|·Δx/μ where the viscous "
+                                   "solve runs: below 1 it damps the particle-scale noise that clumps particles "
+                                   "faster than the flow makes it, and the springs would only move the liquid "
+                                   "themselves (an overdamped drop, Re_Δ 4e-4, relaxed 1.42× too fast)")
     max_stretch: float = param(4.0, 1.0, 100.0, doc="clamp of the frame stretch σ1/σk (std-dev ratio) in G_i")
     resample_radius: float = param(1.0, 0.5, 4.0, unit="particle radii",
                                    doc="sharp-kernel support of the velocity re-sampling")

@@ -293,8 +293,10 @@ def _apply(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: 
 
 
 class Correction:
-    def __init__(self, dim: int, grid, params):
+    def __init__(self, dim: int, grid, params, density: float = 1000.0, viscosity: float = 0.0):
+        """`viscosity`: the least viscous liquid's μ (Pa·s) where the viscous solve runs, else 0."""
         self.dim, self.grid, self.prm = dim, grid, params
+        self.density, self.viscosity = float(density), float(viscosity)
         self.cap = 0
         self.moved = 0
 
@@ -304,19 +306,34 @@ class Correction:
             self.dxc = ti.Vector.ndarray(self.dim, ti.f32, cap)   # correction displacement (m)
             self.vnew = ti.Vector.ndarray(self.dim, ti.f32, cap)  # re-sampled velocity (m/s)
 
-    def apply(self, p, cells, nrm, dt: float) -> None:
+    def stiffness(self, speed: float) -> float:
+        """The springs' k (1/s): the configured one, times min(1, Re_Δ) where `reynolds_limited` and
+        the viscous solve runs (Re_Δ = ρ·max|u|·Δx/μ, μ the least viscous liquid's). The springs even
+        out the spacing that FLIP's particle-scale velocity noise disorders; the viscous solve damps
+        that noise at ν/Δx² against the flow's max|u|/Δx, so below Re_Δ = 1 little is left to even
+        out, and what the springs then relax is the lattice strain of a smooth slow flow (a drop
+        deformed by 10 % has its spacing 5 % short across and 10 % long along: the springs widen
+        it), an elastic force the liquid does not have: an overdamped drop (Oh = 10, Re_Δ ~ 4e-4)
+        relaxed 1.42× faster than Stokes flow with k = 50/s, 1.20× with 1.5/s, 1.00× with 1e-3/s."""
+        k = self.prm.stiffness
+        if self.prm.reynolds_limited and self.viscosity > 0.0:
+            k *= min(1.0, self.density * speed * self.grid.dx / self.viscosity)
+        return k
+
+    def apply(self, p, cells, nrm, dt: float, speed: float = float("inf")) -> None:
         """Springs from the sorted positions, velocity re-sampling, then the move (all from one
         snapshot, so the result does not depend on the order of particles). `nrm`: the outward
-        normals of this snapshot's surface particles (`Sheets.nrm`)."""
+        normals of this snapshot's surface particles (`Sheets.nrm`); `speed`: max|u| (m/s)."""
         self._ensure(p.capacity)
         g, prm = self.grid, self.prm
         d0 = 0.5 * g.dx
+        k = self.stiffness(speed)
         if p.level_max == 1:
             self.moved = _offsets_pairs(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
-                                        cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
+                                        cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
                                         prm.resample_radius, self.dxc, self.vnew)
         else:
             self.moved = _offsets(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
-                                  cells.start, g.res3, g.dx, d0, dt, prm.stiffness, prm.max_stretch,
+                                  cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
                                   prm.resample_radius, self.dxc, self.vnew)
         _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)

@@ -96,7 +96,6 @@ class Simulation:
         self.pressure = PressureSolver(self.grid, params.pressure, self.atomic)
         self.sources = [NozzleSource(e, self.d0, params.jitter, self.seed, i) for i, e in enumerate(scene.emitters)]
         self.sheets = Sheets(self.dim, self.grid, params.sheets, self.seed)
-        self.correction = Correction(self.dim, self.grid, params.correction)
         mat = scene.material
         self.mus = scene.viscosities()                               # per liquid (particle flags' index)
         self.viscous, self.viscosity_reason = viscosity.needed(
@@ -105,6 +104,8 @@ class Simulation:
         if self.viscous:                                             # SPEC §11, only where it matters
             self.viscosity = viscosity.ViscositySolver(self.grid, params.viscosity, self.atomic)
             self.viscosity.set_viscosity(mat.viscosity if len(self.mus) == 1 else self.mus)
+        self.correction = Correction(self.dim, self.grid, params.correction, mat.density,
+                                     min(self.mus) if self.viscosity is not None else 0.0)
         self.stokes = None
         if self.viscosity is not None and params.viscosity.coupling == "stokes":
             self.stokes = stokes.StokesSolver(self.grid, self.viscosity, self.pressure)
@@ -304,7 +305,7 @@ class Simulation:
                 sh.select(p, self.cells_sort)                          # Alg. 1, Eq. 21–23
         if prm.correction.enabled:
             with self._stage("correction"):
-                self.correction.apply(p, self.cells_sort, sh.nrm, dt)  # §4 springs + re-sampling
+                self.correction.apply(p, self.cells_sort, sh.nrm, dt, self._speed)  # §4 springs, re-sampling
         if prm.sheets.enabled:
             with self._stage("sheets"):
                 inserted = sh.append(p)

@@ -506,6 +506,74 @@ def capillary_wave(cells_per_wavelength: int = 16, nu: float = 0.01, tau_end: fl
                 t=ts.tolist(), a=amps.tolist(), a_ref=a_at.tolist(), wall_s=time.perf_counter() - t_start)
 
 
+def _stretch(sim, centres, R: float, eps: float) -> None:
+    """Each drop (the particles within 1.5 R of a centre) stretched to the spheroid y·(1 + ε), the other
+    axes shrunk to keep its volume."""
+    d = sim.p.numpy()
+    dim = d["x"].shape[1]
+    for c in centres:
+        sel = np.linalg.norm(d["x"] - c, axis=1) < 1.5 * R
+        r = d["x"][sel] - c
+        r[:, 1] *= 1.0 + eps
+        for a in range(dim):
+            if a != 1:
+                r[:, a] /= math.sqrt(1.0 + eps) if dim == 3 else (1.0 + eps)
+        d["x"][sel] = r + c
+    sim.p.load(d)
+
+
+def viscous_pair(cells_per_diameter: int = 8, ohnesorge: float = 10.0, ratio: float = 0.5, eps: float = 0.1,
+                 dim: int = 2, sets: dict | None = None) -> dict:
+    """Per-particle viscosity with tension: two overdamped drops side by side in one box, one of μ (from
+    Oh, as `viscous_drop`) and one of `ratio`·μ, each stretched into a mode-2 spheroid at rest. In Stokes
+    flow a drop's relaxation rate is σ/(μR) times a number of its shape alone (dimensional analysis; the
+    inertial correction is O(1/Oh²)), so the thinner drop relaxes 1/ratio times faster: each drop's
+    D = ⟨y²⟩ − ⟨x²⟩ is fitted log-linear over t·s ∈ [0.2, 1], s = (20/19)σ/(μR). Each drop lies 4 cells
+    from its walls (5 mm drops, 8 cells across: a box of 4 × 2 diameters), where tension's heights once
+    pulled drops apart onto the walls. Also returns how far each drop's centre moved."""
+    from .config import apply_overrides
+    from .materials import Liquid
+    from .scene import LiquidBody, Scene
+    from .shapes import Sphere
+    from .solver import Simulation
+    R, sigma, rho = 0.005, 0.0728, 1000.0
+    mu = ohnesorge * math.sqrt(rho * sigma * R)
+    t_start = time.perf_counter()
+    size = (8 * R,) + (4 * R,) * (dim - 1)
+    cs = [np.array((2 * R,) + (2 * R,) * (dim - 1)), np.array((6 * R,) + (2 * R,) * (dim - 1))]
+    bodies = [LiquidBody(Sphere(tuple(cs[0]), R)), LiquidBody(Sphere(tuple(cs[1]), R), viscosity=ratio * mu)]
+    scene = Scene("pair", dim, size, liquids=bodies, material=Liquid("w", rho, mu, sigma))
+    prm = apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true", "viscosity.enabled": "true",
+                                                      **(sets or {})})
+    sim = Simulation(scene, prm, res=4 * cells_per_diameter)
+    _stretch(sim, cs, R, eps)
+    s_exact = 20.0 / 19.0 * sigma / (mu * R)
+
+    def shapes():
+        x = sim.p.numpy()["x"]
+        out = []
+        for k in (0, 1):
+            q = x[(x[:, 0] > 4 * R) == bool(k)]
+            z = q - q.mean(0)
+            out.append((float(np.mean(z[:, 1] ** 2) - np.mean(z[:, 0] ** 2)), q.mean(0) - cs[k]))
+        return out
+
+    ts, Ds = [0.0], [[D for D, _ in shapes()]]
+    for _ in range(20):
+        sim.step(1.0 / s_exact / 20)
+        ts.append(sim.t)
+        Ds.append([D for D, _ in shapes()])
+    ts, Ds = np.array(ts), np.array(Ds)
+    rates = []
+    for k in (0, 1):
+        sel = (ts * s_exact >= 0.2) & (Ds[:, k] > 0)
+        rates.append(float(-np.polyfit(ts[sel], np.log(Ds[sel, k]), 1)[0]))
+    moved = [float(np.linalg.norm(m)) for _, m in shapes()]
+    return dict(case="viscous_pair", dim=dim, cells_per_diameter=cells_per_diameter, ohnesorge=ohnesorge,
+                viscosity_ratio=ratio, rate_over_s=[r / s_exact for r in rates], rate_ratio=rates[1] / rates[0],
+                rate_ratio_exact=1.0 / ratio, moved_m=moved, wall_s=time.perf_counter() - t_start)
+
+
 def viscous_drop(cells_per_diameter: int = 12, ohnesorge: float = 10.0, eps: float = 0.1, dim: int = 3,
                  duration: float = 1.0, sets: dict | None = None) -> dict:
     """An overdamped drop (Oh = μ/√(ρσR) ≫ 1, no gravity) relaxing from a mode-2 deformation: in Stokes
@@ -521,14 +589,7 @@ def viscous_drop(cells_per_diameter: int = 12, ohnesorge: float = 10.0, eps: flo
     t_start = time.perf_counter()
     sim, c = _drop_sim(dim, cells_per_diameter, {"viscosity.enabled": "true", **(sets or {})}, box=2.0, mu=mu)
     s_exact = 20.0 / 19.0 * sigma / (mu * R)
-    d = sim.p.numpy()
-    r = d["x"] - c
-    r[:, 1] *= 1.0 + eps
-    for a in range(dim):
-        if a != 1:
-            r[:, a] /= math.sqrt(1.0 + eps) if dim == 3 else (1.0 + eps)
-    d["x"] = r + c
-    sim.p.load(d)
+    _stretch(sim, [c], R, eps)
 
     def deformation():
         q = sim.p.numpy()["x"]

@@ -114,6 +114,17 @@ def _corrected(x, level_max=1):
     return c.dxc.to_numpy()[: p.n], before, nrm
 
 
+def test_the_springs_soften_only_where_viscosity_damps_the_particle_noise():
+    from taichi_sheets.correction import Correction
+    g = Grid(3, (16, 16, 16), 5e-4)
+    k = CorrectionParams().stiffness
+    assert Correction(3, g, CorrectionParams()).stiffness(1.0) == k                   # water: no viscous solve
+    honey = Correction(3, g, CorrectionParams(), 1400.0, 50.0)
+    assert honey.stiffness(0.1) == pytest.approx(k * 1400.0 * 0.1 * 5e-4 / 50.0)       # Re_Δ = 1.4e-3
+    assert honey.stiffness(1e5) == k                                                  # Re_Δ ≥ 1: all of it
+    assert Correction(3, g, CorrectionParams(reynolds_limited=False), 1400.0, 50.0).stiffness(0.1) == k
+
+
 def test_correction_spreads_a_clump_adds_no_volume_and_keeps_a_sheet_flat():
     rng = np.random.default_rng(4)
     # a block resting on the floor, jittered, with one pair pushed to 0.4·d0 apart

@@ -8,7 +8,7 @@ from taichi_sheets.scene import LiquidBody, Scene
 from taichi_sheets.scenes import load_scene
 from taichi_sheets.shapes import Box, Sphere
 from taichi_sheets.solver import Simulation
-from taichi_sheets.validation import nusselt_film, rotating_blob, viscous_drop
+from taichi_sheets.validation import nusselt_film, rotating_blob, viscous_drop, viscous_pair
 from taichi_sheets.viscosity import needed
 
 
@@ -55,6 +55,17 @@ def test_liquids_of_different_viscosity_share_a_scene():
         Scene("bad", 2, (0.04, 0.04), liquids=[body((0.01, 0.01), -1.0)]).validate()
 
 
+def test_two_drops_of_different_viscosity_relax_at_rates_in_their_ratio():
+    """Per-particle μ in the coupled solve, with tension: drops of μ and μ/2 (Oh 10 and 5, 2D, 8 cells
+    across) in one box relax at rates in the ratio 2 (Stokes flow: s ∝ σ/(μR)). Measured 1.99 (res 64:
+    1.99), centres still to 1 µm; before the heights reached across walls both drops drifted 4.5 mm onto
+    their walls and read 0.85; one μ for both would read 1."""
+    r = viscous_pair(8, sets={"viscosity.coupling": "stokes"})
+    print(r)
+    assert abs(r["rate_ratio"] / r["rate_ratio_exact"] - 1.0) <= 0.05, r
+    assert max(r["moved_m"]) <= 1e-5, r           # 1 % of a cell
+
+
 def test_rotating_blob_keeps_its_angular_momentum_and_a_plain_laplacian_does_not():
     r = rotating_blob(method="variational")
     assert r["dt_over_viscous_limit"] > 10        # far beyond the explicit limit ρΔx²/μ
@@ -70,15 +81,19 @@ def test_the_coupled_stokes_solve_keeps_a_rotating_blobs_angular_momentum():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("coupling", ["stokes", "split"])
-def test_an_overdamped_drop_relaxes_at_the_stokes_rate(coupling):
-    """s = (20/19)σ/(μR) at Oh = 10, 8 cells across the drop (3D), fitted over t·s ∈ [0.2, 1]. Measured:
-    the coupled solve 1.06 (0.975 over [0.3, 2]; the κ averaging off there, grid Oh 28: over [0.3, 2]
-    one pass read 0.79, two 0.65); the split solve 0.84 (0.69 over [0.3, 2], 0.68 at 12 cells): it
-    balances the surface's viscous normal stress and σκ apart, and fails the same 10 % bound."""
-    r = viscous_drop(8, 10.0, duration=1.0, sets={"viscosity.coupling": coupling})
+@pytest.mark.parametrize("coupling,springs", [("stokes", "true"), ("split", "true"), ("stokes", "false")])
+def test_an_overdamped_drop_relaxes_at_the_stokes_rate(coupling, springs):
+    """s = (20/19)σ/(μR) at Oh = 10, 8 cells across the drop (3D), fitted over t·s ∈ [0.2, 1]. Measured
+    (session 15): the coupled solve 1.002 (0.971 at 12 cells); the split solve 0.86: it balances the
+    surface's viscous normal stress and σκ apart, and fails the same 10 % bound. With the position
+    correction's springs at full stiffness (`correction.reynolds_limited=false`) the coupled solve read
+    1.42: the springs relax the particles' lattice strain and so the drop (1.20 at k = 1.5/s). Before
+    session 15 this test read 1.086, but only because the walls 4 cells away cut the height columns and
+    left the level set's κ (which with full springs read 1.09 by chance; 1.44 at 12 cells)."""
+    r = viscous_drop(8, 10.0, duration=1.0, sets={"viscosity.coupling": coupling,
+                                                   "correction.reynolds_limited": springs})
     print(r)
-    if coupling == "stokes":
+    if coupling == "stokes" and springs == "true":
         assert abs(r["rate_ratio"] - 1.0) <= 0.10, r
     else:
         assert abs(r["rate_ratio"] - 1.0) > 0.10, r
