@@ -6,23 +6,28 @@ the floor of a 2 cm wide domain. ν = μ/ρ ≈ 0.035 m²/s, so the rope's lengt
 about the fall height: viscous forces carry the rope most of the way (the viscous-to-gravitational
 range of Ribe 2004, where ropes coil at a few Hz, SPEC §11). Steady coiling lays the rope down at
 its own speed, Ω·R = U₁. The nozzle holds the liquid in its mouth (the rope hangs from it), the floor is
-no-slip; surface tension is on too (grid Bond number ≈ 0.2) and its capillary limit sets the substep.
-At the default 48 cells across the 4.6 cm height the nozzle is 4.2 cells across.
+no-slip; surface tension is on too (grid Bond number ≈ 0.1) and its capillary limit sets the substep.
+At the default 64 cells across the 4.6 cm height the nozzle is 5.6 cells across (the rope thins to ~4.8 at
+the bottom).
 
 The rope buckles by ~1 s and coils on its pile. The scene uses the coupled Stokes solve
 (`viscosity.coupling=stokes`: MINRES on the velocity–pressure saddle point), which balances the rope's viscous
 normal stress against σκ at its surface as one condition (Larionov et al. 2017 find decoupled schemes fail to
 coil). Its emitted particles are jittered by 0.1·d0 (`jitter`, drawn from `--seed`): the nozzle's lattice disc in
 the square domain is mirror-symmetric, a fold keeps a mirror plane and a coil does not, and without the jitter
-every run, at res 48 and 64, warm- or cold-started, folded in the domain's diagonal plane (roundness ≤ 0.5,
-≤ 0.65 of a turn; the split step, `--set viscosity.coupling=split`, folded too). Measured with
-`validation.coil_from_cache` from frame 24 (1 s) to 48, seeds 0 / 1 (session 14): at res 48 Ω = 12.5 / 14.4 rad/s,
-R = 5.6 / 5.6 mm, U₁ = 0.068 m/s, Ω·R/U₁ = 1.03 / 1.18 over 1.9 / 2.3 turns, circling (from frame 36: 1.14 /
-1.30); at res 64 Ω = 12.9 / 13.6 rad/s, R = 5.4 / 5.1 mm, Ω·R/U₁ = 1.02 / 1.03 over 2.1 / 2.2 turns (from frame
-36: 1.22 / 1.24): the coil tightens and speeds up as the pile grows. Air is entrained where the rope lays
-itself onto the pile (`entrain`, a look parameter): ~60 bubbles of 0.4 mm by 2 s. The grid's capillary waves are overdamped (μ/√(ρσΔx) ≈ 180), so the
-scene lifts the capillary limit (`solver`); `run honey` takes 4 min 29 s here (2-core CPU, with
-pictures; 62 MINRES iterations a substep). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and only piles up.
+every run folded in the domain's diagonal plane (session 14). Measured with `validation.coil_from_cache` from
+frame 24 (1 s) to 48, seeds 0 / 1 (session 15): Ω = 12.6 / 12.5 rad/s (opposite senses), R = 4.8 / 4.6 mm,
+Ω·R/U₁ = 0.88 / 1.11 over 1.8 / 2.0 turns, circling (from frame 36: 1.30 / 1.38: the coil tightens and speeds
+up as the pile grows). The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
+at ~ρgh³/(μL) ≈ 2 mm/s. Until session 15 the position correction's springs relaxed the particles' lattice
+strain (an elastic force the liquid does not have; an overdamped drop relaxed 1.42× too fast), which spread
+the pile into a flat ring and helped the rope coil at res 48; with the springs scaled by the cell Reynolds
+number (1e-3 here: `correction.reynolds_limited`) a rope 3.5 cells across at the bottom (res 48) piled into a
+folded tower (seed 0: 0.45 turns) or laid one loose loop (seed 1: 1.0 turn, Ω·R/U₁ 0.61), hence res 64. Air
+is entrained where the rope lays itself onto the pile (`entrain`, a look parameter). The grid's capillary
+waves are overdamped (μ/√(ρσΔx) ≈ 210), so the scene lifts the capillary limit (`solver`); `run honey` takes
+7 min 44 s here (2-core CPU, with pictures; 62 MINRES iterations a substep). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and
+only piles up.
 """
 import math
 
@@ -52,13 +57,13 @@ def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: fl
     bubbles = [Bubbles(Box((0.0,) * dim, size), 0, bubble_radius, entrain)] if entrain > 0 else []
     return Scene("honey", dim, size, emitters=[Nozzle(c, v, 0.5 * nozzle, 0.0, pour_time)], material=mat,
                  bubbles=bubbles,
-                 res=48, frames=48, fps=24.0, description=SUMMARY,
+                 res=64, frames=48, fps=24.0, description=SUMMARY,
                  params=dict(viscosity=viscosity, nozzle=nozzle, flow=flow, fall=fall, width=width,
                              pour_time=pour_time, nozzle_speed=speed, bubble_radius=bubble_radius,
                              entrain=entrain),
                  camera=dict(nozzle=True),
-                 # honey's grid-scale capillary waves are overdamped (μ/√(ρσΔx) ≈ 180): the explicit
-                 # jump is stable up to μΔx/σ ≈ 0.9 s, far above Brackbill's 1.9 ms (22 substeps a frame)
+                 # honey's grid-scale capillary waves are overdamped (μ/√(ρσΔx) ≈ 210): the explicit
+                 # jump is stable up to μΔx/σ ≈ 0.65 s, far above Brackbill's 1.2 ms (34 substeps a frame)
                  # the coupled Stokes solve (the split step folds the rope); emitted particles jittered by
                  # 0.1·d0 from --seed: with the nozzle's mirror-symmetric lattice every run folded (docstring)
                  solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1"})
