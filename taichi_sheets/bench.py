@@ -554,9 +554,10 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
 def tension(out: Path, quick: bool, arch: str) -> dict:
     """Speed against error of the surface-tension cases (2D static drop: Laplace pressure and
     spurious currents; mode-2 oscillation: period; Taylor–Culick retraction of a free sheet; the
-    capillary wave against Prosperetti) at three resolutions, and the overdamped 3D drop (tension and
-    the coupled viscous solve) at two, in the validation report's row format (`tension_<arch>.json`)."""
-    from .validation import capillary_wave, oscillating_drop, sheet_retraction, static_drop, viscous_drop
+    capillary wave against Prosperetti) at three resolutions, the overdamped 3D drop (tension and
+    the coupled viscous solve) and a 2D pair of drops of μ and μ/2 at two, in the validation report's row
+    format (`tension_<arch>.json`)."""
+    from .validation import capillary_wave, oscillating_drop, sheet_retraction, static_drop, viscous_drop, viscous_pair
     levels = (8, 16) if quick else (8, 16, 32)
     static = [static_drop(2, n) for n in levels]
     osc = [oscillating_drop(2, n) for n in levels]
@@ -564,6 +565,7 @@ def tension(out: Path, quick: bool, arch: str) -> dict:
     wave = [capillary_wave(n) for n in levels]
     vdrop = [viscous_drop(n, 10.0, duration=1.0, sets={"viscosity.coupling": "stokes"})
              for n in ((6,) if quick else (6, 8))]
+    pair = [viscous_pair(n, sets={"viscosity.coupling": "stokes"}) for n in ((8,) if quick else (8, 16))]
     cases = [
         {"case": "static_drop_2d", "reference": "Laplace: Δp = σ/R; spurious currents relative to √(σ/(ρR))",
          "rows": [{"res": r["cells_per_diameter"], "error": abs(r["dp_error_max"]),
@@ -583,6 +585,10 @@ def tension(out: Path, quick: bool, arch: str) -> dict:
                                                  "(viscosity.coupling=stokes), cells per diameter",
          "rows": [{"res": r["cells_per_diameter"], "error": abs(1.0 - r["rate_ratio"]), "rate_ratio": r["rate_ratio"],
                    "visc_iters": r["visc_iters"], "wall_s": r["wall_s"]} for r in vdrop]},
+        {"case": "viscous_pair_2d", "reference": "two drops of μ and μ/2 (Oh 10, 5) relax at rates in the ratio 2 "
+                                                 "(Stokes: s ∝ σ/(μR)), coupled solve, cells per diameter",
+         "rows": [{"res": r["cells_per_diameter"], "error": abs(r["rate_ratio"] / r["rate_ratio_exact"] - 1.0),
+                   "rate_ratio": r["rate_ratio"], "moved_m": max(r["moved_m"]), "wall_s": r["wall_s"]} for r in pair]},
     ]
     res = {"benchmark": "tension", "machine": _machine(arch), "cases": cases}
     for case in cases:

@@ -108,32 +108,43 @@ def _column(dim: ti.template(), rho: ti.template(), I, a: ti.template(), s, res)
     h = 0.0
     q = -1               # the last cell (from the liquid end, m = 0..2·HALF) of the first run with ρ ≥ ½
     r = 2 * HALF + 1     # the first cell with ρ ≥ ½ again beyond it (another body)
+    stride = 1
+    for b in ti.static(range(a)):
+        stride *= res[b]
+    base = lin(dim, I, res) - I[a] * stride   # the column's cell j along a is base + j·stride
     for m in range(2 * HALF + 1):  # runtime loops: unrolled, the 3D stencil took minutes to compile
-        if _along(dim, rho, I, a, s * (m - HALF), res, q == m - 1) >= 0.5:
+        if _along(rho, base, stride, I[a] + s * (m - HALF), res[a], q == m - 1) >= 0.5:
             if q == m - 1:
                 q = m
-            elif r > m:
+            else:
                 r = m
+                break
+        elif q == -1:
+            break  # air at the liquid end: not a height (a film within HALF of a floor reads its image's air)
     ok = q >= 2 and q <= 2 * HALF - 2 and r >= q + 3
     # liquid beyond the air gap ends the column halfway across the gap, at the mirror plane between two bodies
     end = 2 * HALF if r > 2 * HALF else (q + r) // 2
     if ok:
         for m in range(end + 1):
-            h += 1.0 if m < q - 1 else ti.min(_along(dim, rho, I, a, s * (m - HALF), res, m <= q), 1.0)
+            h += 1.0 if m < q - 1 else ti.min(_along(rho, base, stride, I[a] + s * (m - HALF), res[a], m <= q), 1.0)
     return h, ok
 
 
 @ti.func
-def _along(dim: ti.template(), rho: ti.template(), I, a: ti.template(), k, res, liquid_side):
-    """ρ of the cell k cells along a from I. Beyond a wall: on the liquid's side of the column's crossing
-    the mirror image (the free-slip wall is a mirror plane, as in _stencil: liquid lying on a floor
-    continues below it), on the air's side none (ρ = 0): the real cells' ρ holds this body's tails but
-    not its image's, and reading them twice (mirrored) bent the heights of a drop 3 cells from a wall."""
-    J = I
-    J[a] += k
+def _along(rho: ti.template(), base, stride, j, n, liquid_side):
+    """ρ of the column's cell j (of n along its axis; flat index base + j·stride). Beyond a wall: on the
+    liquid's side of the column's crossing the mirror image (the free-slip wall is a mirror plane, as in
+    _stencil: liquid lying on a floor continues below it), on the air's side none (ρ = 0): the real
+    cells' ρ holds this body's tails but not its image's, and reading them twice (mirrored) bent the
+    heights of a drop 3 cells from a wall."""
     v = 0.0
-    if liquid_side or (J[a] >= 0 and J[a] < res[a]):
-        v = rho[lin(dim, _mirror(dim, J, res), res)]
+    k = j
+    if (k >= 0 and k < n) or liquid_side:
+        if k < 0:
+            k = -1 - k
+        if k >= n:
+            k = 2 * n - 1 - k
+        v = rho[base + ti.min(ti.max(k, 0), n - 1) * stride]
     return v
 
 

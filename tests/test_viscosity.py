@@ -84,19 +84,21 @@ def test_the_coupled_stokes_solve_keeps_a_rotating_blobs_angular_momentum():
 @pytest.mark.parametrize("coupling,springs", [("stokes", "true"), ("split", "true"), ("stokes", "false")])
 def test_an_overdamped_drop_relaxes_at_the_stokes_rate(coupling, springs):
     """s = (20/19)σ/(μR) at Oh = 10, 8 cells across the drop (3D), fitted over t·s ∈ [0.2, 1]. Measured
-    (session 15): the coupled solve 1.002 (0.971 at 12 cells); the split solve 0.86: it balances the
-    surface's viscous normal stress and σκ apart, and fails the same 10 % bound. With the position
-    correction's springs at full stiffness (`correction.reynolds_limited=false`) the coupled solve read
-    1.42: the springs relax the particles' lattice strain and so the drop (1.20 at k = 1.5/s). Before
+    (session 15): the coupled solve 1.012 (0.917 at 12 cells); the split solve 0.896, slow: it balances
+    the surface's viscous normal stress and σκ apart. With the position correction's springs at full
+    stiffness (`correction.reynolds_limited=false`) the coupled solve read 1.437: the springs relax the
+    particles' lattice strain and so the drop (1.20 at k = 1.5/s). Before
     session 15 this test read 1.086, but only because the walls 4 cells away cut the height columns and
     left the level set's κ (which with full springs read 1.09 by chance; 1.44 at 12 cells)."""
     r = viscous_drop(8, 10.0, duration=1.0, sets={"viscosity.coupling": coupling,
                                                    "correction.reynolds_limited": springs})
     print(r)
-    if coupling == "stokes" and springs == "true":
+    if coupling == "split":
+        assert r["rate_ratio"] < 0.95, r
+    elif springs == "true":
         assert abs(r["rate_ratio"] - 1.0) <= 0.10, r
     else:
-        assert abs(r["rate_ratio"] - 1.0) > 0.10, r
+        assert r["rate_ratio"] > 1.25, r
 
 
 def _sheared_blob(dim, mu, cfl, frames=6, coupling="split"):
