@@ -3,7 +3,7 @@
 The split step (pressure, then viscosity, then pressure) enforces the free surface's two conditions
 apart: the viscous solve makes the surface traction-free, the projection puts σκ there, while the
 physics balances them together, −q + 2μ∂_n u_n = σκ. In Stokes flow that balance is the motion:
-the split relaxes an overdamped drop 14 % slow at 8 cells (this one within 0.2 %) and does not coil a
+the split relaxes an overdamped drop 10 % slow at 8 cells (this one within 1.2 %) and does not coil a
 rope (Larionov et al.). Here
 one minimisation over the face velocities u,
 
