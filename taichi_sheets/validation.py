@@ -522,6 +522,19 @@ def _stretch(sim, centres, R: float, eps: float) -> None:
     sim.p.load(d)
 
 
+def _deformation(x) -> float:
+    """A drop's mode-2 deformation D = ⟨y²⟩ − ⟨x²⟩ about its centre, from its particles' positions."""
+    z = x - x.mean(0)
+    return float(np.mean(z[:, 1] ** 2) - np.mean(z[:, 0] ** 2))
+
+
+def _decay_rate(ts, Ds, s_exact: float) -> float:
+    """D's rate of decay (1/s): log-linear fit over t·s_exact ≥ 0.2 (the higher modes have gone by then)."""
+    ts, Ds = np.asarray(ts), np.asarray(Ds)
+    sel = (ts * s_exact >= 0.2) & (Ds > 0)
+    return float(-np.polyfit(ts[sel], np.log(Ds[sel]), 1)[0])
+
+
 def viscous_pair(cells_per_diameter: int = 8, ohnesorge: float = 10.0, ratio: float = 0.5, eps: float = 0.1,
                  dim: int = 2, sets: dict | None = None) -> dict:
     """Per-particle viscosity with tension: two overdamped drops side by side in one box, one of μ (from
@@ -549,26 +562,18 @@ def viscous_pair(cells_per_diameter: int = 8, ohnesorge: float = 10.0, ratio: fl
     _stretch(sim, cs, R, eps)
     s_exact = 20.0 / 19.0 * sigma / (mu * R)
 
-    def shapes():
+    def drops():
         x = sim.p.numpy()["x"]
-        out = []
-        for k in (0, 1):
-            q = x[(x[:, 0] > 4 * R) == bool(k)]
-            z = q - q.mean(0)
-            out.append((float(np.mean(z[:, 1] ** 2) - np.mean(z[:, 0] ** 2)), q.mean(0) - cs[k]))
-        return out
+        return [x[(x[:, 0] > 4 * R) == bool(k)] for k in (0, 1)]
 
-    ts, Ds = [0.0], [[D for D, _ in shapes()]]
+    ts, Ds = [0.0], [[_deformation(q) for q in drops()]]
     for _ in range(20):
         sim.step(1.0 / s_exact / 20)
         ts.append(sim.t)
-        Ds.append([D for D, _ in shapes()])
-    ts, Ds = np.array(ts), np.array(Ds)
-    rates = []
-    for k in (0, 1):
-        sel = (ts * s_exact >= 0.2) & (Ds[:, k] > 0)
-        rates.append(float(-np.polyfit(ts[sel], np.log(Ds[sel, k]), 1)[0]))
-    moved = [float(np.linalg.norm(m)) for _, m in shapes()]
+        Ds.append([_deformation(q) for q in drops()])
+    Ds = np.array(Ds)
+    rates = [_decay_rate(ts, Ds[:, k], s_exact) for k in (0, 1)]
+    moved = [float(np.linalg.norm(q.mean(0) - c)) for q, c in zip(drops(), cs)]
     return dict(case="viscous_pair", dim=dim, cells_per_diameter=cells_per_diameter, ohnesorge=ohnesorge,
                 viscosity_ratio=ratio, rate_over_s=[r / s_exact for r in rates], rate_ratio=rates[1] / rates[0],
                 rate_ratio_exact=1.0 / ratio, moved_m=moved, wall_s=time.perf_counter() - t_start)
@@ -592,9 +597,7 @@ def viscous_drop(cells_per_diameter: int = 12, ohnesorge: float = 10.0, eps: flo
     _stretch(sim, [c], R, eps)
 
     def deformation():
-        q = sim.p.numpy()["x"]
-        q = q - q.mean(0)
-        return float(np.mean(q[:, 1] ** 2) - np.mean(q[:, 0] ** 2))
+        return _deformation(sim.p.numpy()["x"])
 
     ts, Ds, iters, substeps = [0.0], [deformation()], 0, 0
     n = int(round(20 * duration))
@@ -605,8 +608,7 @@ def viscous_drop(cells_per_diameter: int = 12, ohnesorge: float = 10.0, eps: flo
         ts.append(sim.t)
         Ds.append(deformation())
     ts, Ds = np.array(ts), np.array(Ds)
-    sel = (ts * s_exact >= 0.2) & (Ds > 0)
-    s = -np.polyfit(ts[sel], np.log(Ds[sel]), 1)[0]
+    s = _decay_rate(ts, Ds, s_exact)
     return dict(case="viscous_drop", dim=dim, cells_per_diameter=cells_per_diameter, ohnesorge=ohnesorge,
                 mu_pa_s=mu, rate_per_s=float(s), rate_exact_per_s=s_exact, rate_ratio=float(s / s_exact),
                 D0_over_R2=Ds[0] / R ** 2, D_end_over_D0=float(Ds[-1] / Ds[0]), substeps=substeps, visc_iters=iters,
