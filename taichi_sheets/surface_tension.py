@@ -267,14 +267,22 @@ def _smooth(dim: ti.template(), raw: ti.types.ndarray(), dep: ti.types.ndarray()
 # (the 2-cell checkerboard of particle noise). Measured at 16 cells per diameter: mode-2 period 2D 5.8 → 3.4 %,
 # 3D 6.9 → 2.6 % long; static drop's spurious currents 3D 2 → 4.9 % of √(σ/ρR) (one box pass: 9.4 %)
 FLAT = (11.0 / 16.0, 26.0 / 16.0, -21.0 / 16.0)
+# The same zeros, with f'(1) = −1.72 instead of 0, for κ from heights: their five-column quadric fit reads a wave
+# of θ radians per cell at 1 − 0.37θ² and the B-spline ρ it sums at sinc³(θ/2) ≈ 1 − θ²/8 (0.926 of the exact
+# κ at 16 cells per wavelength, 0.981 at 32; measured 0.925 / 0.980 on the capillary wave's first step), i.e. at
+# 1 − 1.48(1 − a) + O((1 − a)²); f = (67a + 149a² − 156a³)/60 = a(a + ⅓)(67/20 − 13a/5) lifts it back: heights × f is within
+# 0.6 % of 1 from 16 to 64 cells per wavelength (0.97 at 12, 0.84 at 8; f peaks at 1.15 near a = 0.8, where the
+# heights read 0.72)
+SHARP = (67.0 / 60.0, 149.0 / 60.0, -156.0 / 60.0)
 
 
 @ti.kernel
-def _flat(a1: ti.types.ndarray(), a2: ti.types.ndarray(), nc: ti.i32, kappa: ti.types.ndarray()) -> ti.f32:
-    """κ = FLAT · (Aκ, A²κ, A³κ); A³κ arrives in `kappa`. Returns max |κ|."""
+def _flat(a1: ti.types.ndarray(), a2: ti.types.ndarray(), nc: ti.i32, f1: ti.f32, f2: ti.f32, f3: ti.f32,
+          kappa: ti.types.ndarray()) -> ti.f32:
+    """κ = (f1, f2, f3) · (Aκ, A²κ, A³κ) (FLAT or SHARP); A³κ arrives in `kappa`. Returns max |κ|."""
     out = 0.0
     for c in range(nc):
-        k = FLAT[0] * a1[c] + FLAT[1] * a2[c] + FLAT[2] * kappa[c]
+        k = f1 * a1[c] + f2 * a2[c] + f3 * kappa[c]
         kappa[c] = k
         ti.atomic_max(out, ti.abs(k))
     return out
@@ -326,7 +334,13 @@ class SurfaceTension:
         self.raw = ti.ndarray(ti.f32, grid.nc)                    # ∇·n before smoothing (1/m)
         self.dep = ti.ndarray(ti.f32, grid.nc)                    # depth below the surface ρ reads (cells)
         self.kmax = (grid.dim - 1) / grid.dx * params.max_curvature  # clamp of |κ| (1/m)
-        self.flat = self.passes > 0 and params.smoothing_filter == "flat"
+        self.flat = self.passes > 0 and params.smoothing_filter != "box"
+        # the heights' long-wave loss is known and SHARP undoes it; the level set's is first order. In 3D
+        # SHARP's lift of the 4–8-cell band doubles a static drop's spurious currents (16 cells across:
+        # 4.4 → 8.2 % of √(σ/ρR), over the issue's 5 %), so `auto` keeps FLAT there (mode-2 period 2.6 % long)
+        sharp = params.smoothing_filter == "sharp" or (params.smoothing_filter == "auto" and grid.dim == 2
+                                                        and params.curvature == "heights")
+        self.filter = SHARP if sharp else FLAT
         if self.flat:
             self.a1 = ti.ndarray(ti.f32, grid.nc)  # Aκ, A²κ (1/m)
             self.a2 = ti.ndarray(ti.f32, grid.nc)
@@ -352,7 +366,7 @@ class SurfaceTension:
             _smooth(g.dim, self.raw, self.dep, g.res3, self.a1)
             _smooth(g.dim, self.a1, self.dep, g.res3, self.a2)
             _smooth(g.dim, self.a2, self.dep, g.res3, pressure.kappa)
-            kabs = float(_flat(self.a1, self.a2, g.nc, pressure.kappa))
+            kabs = float(_flat(self.a1, self.a2, g.nc, *self.filter, pressure.kappa))
         else:
             kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
             for _ in range(self.passes - 1):

@@ -24,28 +24,31 @@ def test_static_drop_has_the_laplace_pressure_and_small_spurious_currents(dim):
     assert r["dt_limit"] == "capillary"
 
 
-def test_oscillating_drop_mode_2_period():
-    r = oscillating_drop(2, 16)
+@pytest.mark.parametrize("cells, bound", [(16, 0.03), (32, 0.015)])
+def test_oscillating_drop_mode_2_period(cells, bound):
+    r = oscillating_drop(2, cells)
     print(r)
-    # Rayleigh's ω² = 6σ/(ρR³). Measured with height-function curvature and the flat κ filter: the period
-    # runs 3.4 % long at 16 cells per diameter (2.5 % at 32; 3D 2.6 % at 16, within the issue's 5 %); two
-    # box passes ran 5.8 % (3.3 % at 32, 3D 6.9 %), one 3.6 % (2.1 % at 32, but 3D spurious currents 9.4 %).
-    # The issue's 3 % (2D at 16) and 1.5 % (at 32) are NOT met yet; this bound guards what it does today
-    assert abs(r["period_error"]) <= 0.045, r
+    # Rayleigh's ω² = 6σ/(ρR³), the issue's 3 % at 16 cells per diameter and 1.5 % at 32. Measured with
+    # heights and the sharp κ filter (2D's default): 1.3 % / 1.2 % long; with the flat filter 3.5 % / 2.0 %
+    # (its f'(1) = 0 leaves the five-column fit's 1 − 0.37θ² and the B-spline's sinc³ in κ), two box passes
+    # 5.8 % / 3.3 %. 3D (flat) 2.4 % at 16, within the issue's 5 %
+    assert abs(r["period_error"]) <= bound, r
 
 
 def test_capillary_wave_follows_prosperettis_solution():
     """Tension and viscosity together against Prosperetti (1981), 16 cells per wavelength. Measured:
-    RMS/a0 0.35, frequency 12 % low (0.42 and 16 % with two box passes of κ; 6 % low without any averaging:
-    the 5-column fit flattens a 16-cell wave too), decay 1.7/s against 0.70/s (the surface's PIC fraction
-    α = 0.5). The issue's RMS/a0 ≤ 0.05 is NOT met; these bounds guard what it does. With the tension jump taken in
-    both halves of the split projection (the bug before session 6) the wave ran 1.4× too fast."""
+    RMS/a0 0.28, frequency 7 % low (0.35 and 11 % with the flat κ filter, whose κ reads 0.92 of this wave's;
+    the sharp filter's 0.99 leaves the jump's own 3.5 % low ω² on the first substep with the exact κ, and the
+    run loses 3 % more), decay 1.8/s against 0.70/s (the surface's PIC fraction α = 0.5; 0.66/s and RMS/a0
+    0.22 with surface_tension.flip_alpha_surface=0.95). The issue's RMS/a0 ≤ 0.05 is NOT met; these bounds
+    guard what it does. With the tension jump taken in both halves of the split projection (the bug before
+    session 6) the wave ran 1.4× too fast."""
     r = capillary_wave(16, 0.01)
     print({k: v for k, v in r.items() if k not in ("t", "a", "a_ref")})
     assert abs(r["a_initial_over_a0"] - 1.0) < 1e-3, r
-    assert 0.75 <= r["omega_ratio"] <= 1.05, r
+    assert 0.9 <= r["omega_ratio"] <= 1.05, r
     assert r["decay_ref_per_s"] <= r["decay_per_s"] <= 3.0 * r["decay_ref_per_s"], r
-    assert r["rms_over_a0"] <= 0.4, r
+    assert r["rms_over_a0"] <= 0.32, r
 
 
 def test_drops_near_walls_stay_where_they_are():
