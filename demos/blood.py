@@ -9,17 +9,21 @@ The fall itself is not simulated: the drop starts just above the floor with the 
 Impact Weber and Reynolds numbers at 1 m: We = ρv²D/σ ≈ 1500, Re = ρvD/μ ≈ 5800 (v ≈ 4.1 m/s) (a splashing
 impact on a smooth floor; the lamella should reach ~0.9·We^¼ ≈ 5.6 D, Clanet et al. 2004).
 
-Known gap (draft): the lamella soon thins below a cell; the thin-sheet stage keeps its particles, but
-the pressure solve, tension and viscosity act through the level set, which a sheet under ~2 cells
-thick does not reach, so the lamella flies on ballistically and over-spreads (to the walls, 5 D
-radius, by 8 ms) instead of forming a decelerating rim and recoiling."""
+The lamella thins below a cell within 2 ms (0.17 mm from 4 ms on, under half a cell), where the floor's
+drag on a film thinner than a cell holds it (wall stress 3μū/h: viscosity._film_drag). Measured at the
+defaults (res 120): the stain's radius (98th percentile of the particles' distance from the axis) peaks
+at 2.56 D at 7-9 ms, D_max/D0 = 5.1, against 4.79 from Laan et al. 2014's fit to blood drops (+7 %) and
+5.6 from Clanet et al. 2004 (−9 %), then recoils to 2.27 D by 37 ms. Without the film drag the lamella
+slid on to the walls (5 D) by 5 ms. Still missing: tension on sheets under ~2 cells thick (a sheet one
+cell thick does not retract: tests/test_surface_tension.py), contact-line physics (the floor wets
+neutrally), and the lattice's seeding leaves thin seams along the axes."""
 import math
 
 from taichi_sheets.materials import BLOOD
 from taichi_sheets.scene import LiquidBody, Scene
 from taichi_sheets.shapes import Sphere
 
-SUMMARY = "a 50 µL blood drop (4.6 mm) falls from 1 m onto a floor and spreads (draft: the lamella over-spreads)"
+SUMMARY = "a 50 µL blood drop (4.6 mm) falls from 1 m onto a floor and spreads into a stain 5 drop diameters across"
 V_TERMINAL = 8.5  # m/s, a 4.6 mm drop of blood in air
 
 

@@ -11,9 +11,10 @@ Weber number ρU²d/σ ≈ 150 and its Reynolds number ρUd/μ ≈ 1200: the she
 inertial, its rim tension-bound.
 
 Defaults: 64 cells across the 3 cm domain (the jet 4.3 cells across), 36 frames at 120 fps (0.3 s:
-the first spurt). The sheet on the wall soon thins below two cells, where (as in the `blood` scene)
-tension and the pressure solve no longer see it: its edge flies on instead of gathering into a
-bounded rim (the open surface-tension issue)."""
+the first spurt). The sheet on the wall soon thins below two cells: its edge flies on instead of
+gathering into a bounded rim. The `blood` scene's lamella is held by the drag on films thinner than a
+cell (viscosity._film_drag), which acts at the domain's walls only; this wall is a slanted collider
+(the open surface-tension issue)."""
 import math
 
 from taichi_sheets.materials import BLOOD

@@ -18,7 +18,10 @@ the square domain is mirror-symmetric, a fold keeps a mirror plane and a coil do
 every run folded in the domain's diagonal plane (session 14). Measured with `validation.coil_from_cache` from
 frame 24 (1 s) to 48, seeds 0 / 1 (session 15): Ω = 12.6 / 12.5 rad/s (opposite senses), R = 4.8 / 4.6 mm,
 Ω·R/U₁ = 0.88 / 1.11 over 1.8 / 2.0 turns, circling (from frame 36: 1.30 / 1.38: the coil tightens and speeds
-up as the pile grows). The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
+up as the pile grows). The coil is fragile: each of two small changes tried in session 16 made the default
+run fold (the drag on films thinner than a cell, which the blood scene needs, and a κ rule at sheets' medial
+axes: 0.3–0.4 turns by frame 34–48, not circling), so this scene runs without the film drag
+(`viscosity.film_drag=false`) until the coil is robust. The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
 at ~ρgh³/(μL) ≈ 2 mm/s. Until session 15 the position correction's springs relaxed the particles' lattice
 strain (an elastic force the liquid does not have; an overdamped drop relaxed 1.42× too fast), which spread
 the pile into a flat ring and helped the rope coil at res 48; with the springs scaled by the cell Reynolds
@@ -65,5 +68,8 @@ def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: fl
                  # honey's grid-scale capillary waves are overdamped (μ/√(ρσΔx) ≈ 210): the explicit
                  # jump is stable up to μΔx/σ ≈ 0.65 s, far above Brackbill's 1.2 ms (34 substeps a frame)
                  # the coupled Stokes solve (the split step folds the rope); emitted particles jittered by
-                 # 0.1·d0 from --seed: with the nozzle's mirror-symmetric lattice every run folded (docstring)
-                 solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1"})
+                 # 0.1·d0 from --seed: with the nozzle's mirror-symmetric lattice every run folded (docstring).
+                 # Without the sub-cell film drag: with it the default run folds (0.38 turns by frame 34, not
+                 # circling; session 16), the coil being that sensitive to the pile's first contact (open)
+                 solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1",
+                         "viscosity.film_drag": "false"})

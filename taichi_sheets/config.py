@@ -168,6 +168,9 @@ class ViscosityParams(_Switch):
                         doc="full stress 2μD(u) (right), or the component-wise Laplacian (wrong at free surfaces)")
     wall_slip: bool = param(False, choices=(True, False),
                             doc="free slip at walls and colliders in the viscous solve (default no-slip)")
+    film_drag: bool = param(True, choices=(True, False),
+                            doc="liquid thinner than a cell along a no-slip domain wall is sheared across its own "
+                            "thickness h (drag 3ν/h² on its mean speed), not the grid's Δx/2")
     tol: float = param(1e-5, 0.0, 1e-1, lo_open=True, unit="× max|u|",
                        doc="stop CG when max|residual| is below tol·max|u*| (m/s)")
     max_iters: int = param(2000, 1, 1000000, doc="CG iteration limit; reaching it is reported in stats")

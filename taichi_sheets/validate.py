@@ -118,6 +118,18 @@ def _film(upper):
     return run
 
 
+def _thin_film(n):
+    from .validation import nusselt_film
+    r = nusselt_film(n)
+    return abs(r["flux_error"]), {"flux_error": r["flux_error"], "surface_error": r["surface_error"]}
+
+
+def _retraction(n):
+    from .validation import sheet_retraction
+    r = sheet_retraction(n, res=80)
+    return abs(r["ratio"] - 1.0), {"ratio": r["ratio"], "retracted_m": r["retracted_m"]}
+
+
 def _rotation(res):
     from .validation import rotating_blob
     r = rotating_blob(res=res)
@@ -171,12 +183,17 @@ CASES = [
          "cells across h", (4, 8, 16), (4, 8, 16), _film(None), "viscosity"),
     Case("layered_film", "max |u − u_exact| / u_surface", "two-layer film (10 and 0.5 Pa·s), ∫ρg sinθ (h − s)/μ ds",
          "cells across h", (4, 8, 16), (4, 8, 16), _film(0.5), "viscosity"),
+    Case("thin_film", "|q / q_exact − 1|, the film's flux down a 30° slope", "Nusselt film q = g sinθ h³/(3ν), "
+         "down to half a cell thick (the wall-drag factor below a cell)", "cells across h", (0.5, 1, 2, 4),
+         (0.5, 1, 2), _thin_film, "viscosity"),
     Case("rotating_blob", "|angular momentum lost per revolution|", "rigid rotation (no strain: exact conservation)",
          "cells across", (16, 32, 64), (16, 24, 32), _rotation, "viscosity"),
     Case("static_drop", "|Δp / (σ/R) − 1| (2D)", "Laplace's law", "cells per diameter", (8, 16, 32), (8, 12, 16),
          _static_drop, "surface tension"),
     Case("oscillating_drop", "|T / T_exact − 1|, mode 2 (2D)", "ω² = 6σ/(ρR³) (Rayleigh; 2D)", "cells per diameter",
          (8, 16, 32), (8, 12, 16), _oscillating_drop, "surface tension"),
+    Case("sheet_retraction", "|V / V_TC − 1|, a free sheet's end (2D, water, 0.5 mm cells)",
+         "Taylor–Culick V = √(2σ/(ρh))", "cells thick", (1, 2, 4), (1, 2, 4), _retraction, "surface tension"),
     Case("capillary_wave", "RMS(a − a_ref) / a0 over 25 τ", "Prosperetti 1981 (taichi_sheets/reference)",
          "cells per wavelength", (8, 16, 32), (8, 12, 16), _capillary_wave, "surface tension"),
     Case("viscous_drop", "|s / s_exact − 1|, Oh = 10 (3D, coupled solve)", "s = (20/19)σ/(μR) (Stokes limit)",

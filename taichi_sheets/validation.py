@@ -164,7 +164,7 @@ def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0,
     prim = lambda y: h * y - y * y / 2  # noqa: E731  ∫(h − s) ds
     us_exact = gs * (prim(h1) / nu + (prim(h) - prim(h1)) / nu2)
     open_x = g.w.to_numpy()[..., 0] > 0
-    n = cells_across_h
+    n = int(math.ceil(cells_across_h))  # a film thinner than a cell has its liquid in the bottom row
     ix = g.res[0] // 2
     ys = (np.arange(n) + 0.5) * g.dx  # the liquid's x-faces in the middle column
     exact = np.where(ys < h1, gs / nu * prim(ys), gs * (prim(h1) / nu + (prim(ys) - prim(h1)) / nu2))
@@ -193,9 +193,16 @@ def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0,
     run(2 * tau_slow, 12)  # to the steady state: each big step leaves ≤ 1/3 of the slowest mode
     col = g.u.to_numpy()[ix, :n + 1, 0]
     us = float(col.max())
+    # the volume flux per unit width through the middle column's x-faces, each weighted by its liquid fraction
+    # (what carries the particles): exactly g sinθ h³/(3ν) for one liquid
+    resf = vs.resf
+    vf = vs.vf.to_numpy().reshape(resf[1], resf[0], 2)[:, ix, 0]
+    flux = float(g.dx * np.sum(vf[:g.res[1]] * g.u.to_numpy()[ix, :g.res[1], 0]))
+    flux_exact = gs * h ** 3 / (3 * nu) if upper_viscosity is None else float("nan")
     return dict(case="nusselt_film" if upper_viscosity is None else "layered_film", cells_across_h=n, h_m=h,
                 slope_deg=slope_deg, nu_m2_s=nu, upper_nu_m2_s=nu2,
                 surface_speed=us, surface_speed_exact=us_exact, surface_error=us / us_exact - 1.0,
+                flux_error=flux / flux_exact - 1.0,
                 profile_error=float(np.max(np.abs(col[:n] - exact)) / us_exact),
                 tau_s=-1.0 / slope, tau_exact_s=tau, tau_ratio=(-1.0 / slope) / tau,
                 cg_iters=iters, wall_s=time.perf_counter() - t_start, cells=list(g.res))

@@ -81,6 +81,41 @@ def _fraction(rho):
     return ti.min(ti.max(depth(rho) + 0.5, 0.0), 1.0)
 
 
+FILM_MIN = 0.2  # thinnest film (cells) the wall-drag correction reads: its weight is at most 1.5/FILM_MIN² = 37.5×
+
+
+@ti.func
+def _film_drag(dim: ti.template(), vol: ti.types.ndarray(), I, a: ti.template(), b: ti.template(), res):
+    """Factor on the no-slip shear weight of edge (a, b) at I on a domain wall where the liquid along the
+    wall is thinner than the grid resolves: 1.5·(Δx/h)², at least 1, h the liquid in the two cell rows
+    along the wall (their fractions, cells). A film of thickness h on a no-slip wall is sheared across h
+    (wall stress 3μū/h: drag 3ν/h² on its mean speed ū, flux g sinθ h³/(3ν) down a slope), but the grid
+    shears the wall's cells over Δx/2 whatever h is, so below a cell the drag per unit mass stopped
+    growing as the film thinned: a film half a cell thick slid 3.96× too fast down a slope, and the blood
+    drop's lamella (⅓ cell) slid on to the walls. A face next to the wall carries the film's mean speed
+    (its fraction × Δx is h), so the factor makes its drag 3ν/h²: the film's flux within 3 % from ½ to
+    1 cell thick (nusselt_film's flux; 1.5× with the plain weight at one cell, where the bottom face
+    reads the surface speed), 1 from h = √1.5 cells on (12 % at 2 cells, 3 % at 4: resolved)."""
+    f = 1.0
+    for n in ti.static((a, b)):
+        t = a + b - n
+        lo = I[n] == 0
+        hi = I[n] == res[n]
+        if (lo or hi) and I[t] > 0 and I[t] < res[t]:
+            h = 0.0
+            for row in ti.static(range(2)):
+                r = 0.0
+                for o in ti.static(range(2)):
+                    J = I - o * unit(dim, t)
+                    J[n] = row
+                    if hi:
+                        J[n] = res[n] - 1 - row
+                    r += 0.5 * vol[lin(dim, J, res)]
+                h += _fraction(r)
+            f = ti.max(1.0, 1.5 / ti.max(h, FILM_MIN) ** 2)
+    return f
+
+
 @ti.kernel
 def _fractions(dim: ti.template(), rho: ti.types.ndarray(), solid: ti.types.ndarray(), res: ivec3,
                vol: ti.types.ndarray()):
@@ -105,7 +140,8 @@ def _fractions(dim: ti.template(), rho: ti.types.ndarray(), solid: ti.types.ndar
 @ti.kernel
 def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray(), solid: ti.types.ndarray(),
              mu: ti.types.ndarray(),
-             w: ti.types.ndarray(), res: ivec3, resf: ivec3, slip: ti.f32, coef: ti.f32, min_diag: ti.f32,
+             w: ti.types.ndarray(), res: ivec3, resf: ivec3, slip: ti.f32, film: ti.i32, coef: ti.f32,
+             min_diag: ti.f32,
              vcm: ti.types.ndarray(), ve: ti.types.ndarray(), vf: ti.types.ndarray(), diag: ti.types.ndarray()):
     """Stress weights μV at cells (vcm) and edges (ve), face mass weights V_f and the diagonal of
     V_f + K (Jacobi). Every open face that any weight touches is an unknown (diag > 0), also an air
@@ -148,6 +184,8 @@ def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray
                         # mirrored ghost the wall sits on the edge, and a full weight would count
                         # the wall's shear twice
                         s = 0.25 * m * _fraction(0.25 * r) * (0.25 * n_open)
+                        if film != 0 and slip < 0.0 and n_open == 2:
+                            s *= _film_drag(dim, vol, I, a, b, res)
                     ve[f][a + b - 1] = s
     for f in range(ncells(dim, resf)):
         I = unlin(dim, f, resf)
@@ -651,8 +689,8 @@ class ViscositySolver:
         slip = self._slip()
         coef = dt / (density * g.dx * g.dx)
         _fractions(dim, g.rho, g.solid_cell, g.res3, self.vol)
-        _weights(dim, lap, self.vol, g.solid_cell, self.mu, g.w, g.res3, self.resf, slip, coef, MIN_DIAG,
-                 self.vcm, self.ve, self.vf, self.diag)
+        _weights(dim, lap, self.vol, g.solid_cell, self.mu, g.w, g.res3, self.resf, slip, int(prm.film_drag), coef,
+                 MIN_DIAG, self.vcm, self.ve, self.vf, self.diag)
         if self.n_held:
             _hold(dim, g.u, self.hold_mask, self.hold_val, self.resf, self.diag)
         umax = float(_gather(dim, g.u, self.diag, self.resf, self.ustar))

@@ -20,6 +20,17 @@ def test_nusselt_film_surface_speed_profile_and_start_up_time():
     assert abs(r["tau_ratio"] - 1.0) <= 0.10      # measured 1.026 (implicit Euler alone reads 1.025)
 
 
+@pytest.mark.parametrize("cells, bound", [(0.5, 0.15), (1, 0.03), (16, 0.01)])
+def test_a_film_thinner_than_the_grid_carries_its_exact_flux(cells, bound):
+    """A film on a no-slip floor carries g sinθ h³/(3ν) down a slope (the flux that spreads a lamella).
+    Below a cell the grid sheared the film over Δx/2 whatever its thickness; the wall-drag factor
+    1.5(Δx/h)² shears it over h. Measured flux/exact: ½ cell 0.88 (3.96× the surface speed before),
+    1 cell 1.000 (1.5 before: the bottom face carried the surface speed), 16 cells 1.002 (unchanged)."""
+    r = nusselt_film(cells)
+    print({k: r[k] for k in ("flux_error", "surface_error", "cg_iters", "wall_s")})
+    assert abs(r["flux_error"]) <= bound, r
+
+
 def test_a_layered_film_of_two_viscosities_follows_its_exact_profile():
     """Per-particle μ: honey (10 Pa·s) under a 0.5 Pa·s layer, each h/2 deep; u(y) = ∫ρg sinθ (h − s)/μ(s) ds.
     Measured profile error 5.4, 1.4, 0.34 % at 4, 8, 16 cells across h (second order), surface speed
