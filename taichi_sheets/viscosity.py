@@ -92,10 +92,10 @@ def _film_drag(dim: ti.template(), vol: ti.types.ndarray(), I, a: ti.template(),
     (wall stress 3μū/h: drag 3ν/h² on its mean speed ū, flux g sinθ h³/(3ν) down a slope), but the grid
     shears the wall's cells over Δx/2 whatever h is, so below a cell the drag per unit mass stopped
     growing as the film thinned: a film half a cell thick slid 3.96× too fast down a slope, and the blood
-    drop's lamella (⅓ cell) slid on to the walls. A face next to the wall carries the film's mean speed
-    (its fraction × Δx is h), so the factor makes its drag 3ν/h²: the film's flux within 3 % from ½ to
-    1 cell thick (nusselt_film's flux; 1.5× with the plain weight at one cell, where the bottom face
-    reads the surface speed), 1 from h = √1.5 cells on (12 % at 2 cells, 3 % at 4: resolved)."""
+    drop's lamella (under half a cell) slid on to the walls. A face next to the wall carries the film's
+    mean speed (its fraction × Δx is h), so the factor makes its drag 3ν/h²: nusselt_film's flux 0.88 of
+    exact at ½ cell and 1.000 at 1 (1.5× with the plain weight, whose bottom face read the surface speed);
+    the factor is 1 from h = √1.5 cells on (flux +12 % at 2 cells, +3 % at 4: resolved)."""
     f = 1.0
     for n in ti.static((a, b)):
         t = a + b - n
