@@ -74,9 +74,30 @@ def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), dep: ti.types.ndarra
         k = 0.0
         if ti.abs(dep[c]) < 1.5:
             I = unlin(dim, c, res)
+            n = nrm[c]
             for a in ti.static(range(dim)):
                 lo, hi, slo, shi = _stencil(dim, I, a, res)
-                k += (shi * nrm[hi][a] - slo * nrm[lo][a]) / (2.0 * dx)
+                # a neighbour whose normal faces away from this cell's lies across the medial axis of a
+                # body under ~3 cells thick (a sheet's other face): differencing across it read the flip
+                # of n as κ ≈ 1/Δx all along a flat sheet (so the sheet's pressure was uniform and its
+                # free end did not retract); difference one-sided towards this cell's own face instead.
+                # Not in cells over a cell deep, whose normals are the bulk's noise in ρ (and whose κ
+                # neither the filter nor the solve reads)
+                mhi = nrm[hi]
+                mlo = nrm[lo]
+                mhi[a] *= shi   # a mirror image's normal (_stencil)
+                mlo[a] *= slo
+                nhi = mhi[a]
+                nlo = mlo[a]
+                span = 2.0
+                if mhi.dot(n) < 0.0 and dep[c] < 1.0:
+                    nhi = n[a]
+                    span -= 1.0
+                if mlo.dot(n) < 0.0 and dep[c] < 1.0:
+                    nlo = n[a]
+                    span -= 1.0
+                if span > 0.0:
+                    k += (nhi - nlo) / (span * dx)
         # the level set through this cell lies d cells inside the surface: carry its curvature out to
         # the surface (a sphere's level sets: κ_Γ = κ/(1 + κ·d·Δx/(d_dim − 1))), so that a cell half a
         # cell inside does not read 1/(R − Δx/2) (first order) and every cell estimates the same κ_Γ

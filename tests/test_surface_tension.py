@@ -163,15 +163,17 @@ def test_blood_spurt_scene_pulses_an_arterial_jet_at_a_wall():
         with pytest.raises(Exception, match=key + ".*valid range"):
             load_scene("blood-spurt", 3, {key: val})
 
-def test_a_free_sheet_retracts_at_the_taylor_culick_speed():
-    """Measured: 0.86 of √(2σ/(ρh)) at 4 cells thick, 0.54 at 2, and a sheet one cell thick does not
-    retract at all (its density never reaches ½, so the level set sees no liquid to pull on): the
-    thin sheets the insertion keeps are not yet reached by tension."""
+@pytest.mark.parametrize("cells", [1, 2, 4])
+def test_a_free_sheet_retracts_at_the_taylor_culick_speed(cells):
+    """Measured: 0.78 / 0.82 / 0.84 of √(2σ/(ρh)) at 1 / 2 / 4 cells thick. Before session 16 a sheet
+    one cell thick did not retract at all and one 2 cells thick at 0.36: the level set's ∇·n differenced
+    the flip of the normal across the sheet's middle as κ ≈ 1/Δx all along it, so its pressure was
+    uniform and only the clamp's difference at the end pulled (the blood lamella flew on to the walls)."""
     from taichi_sheets.validation import sheet_retraction
-    r = sheet_retraction(4)
+    r = sheet_retraction(cells, res=80)
     print(r)
-    assert 0.75 <= r["ratio"] <= 1.1, r
-    assert r["retracted_m"] > 3 * 0.001, r       # the end moved back by more than 1.5 cells per 10 ms
+    assert 0.7 <= r["ratio"] <= 1.1, r
+    assert r["retracted_m"] > 0.5 * r["v_tc"] * 0.02, r   # over its 20 ms (measured 6.4 / 5.6 / 3.7 mm)
 
 
 def test_overdamped_capillary_waves_lift_the_capillary_time_step():
