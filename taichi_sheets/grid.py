@@ -9,6 +9,8 @@ import taichi as ti
 
 from .shapes import union_sdf
 
+W_MIN = 1e-6  # open face fractions below this are round-off (a collider face on a grid line): closed
+
 SOLID, LIQUID, AIR = 0, 1, 2
 
 
@@ -94,6 +96,9 @@ class Grid:
                 d = union_sdf(shapes, p)
                 acc += np.clip(0.5 + d / (dx / ns), 0.0, 1.0).reshape(fshape)
             w[..., a] = np.where(valid, acc / len(offs), 0.0)
+        # round-off at a collider face lying on a grid line (1e-14 open) left the face inside it open:
+        # the viscous solve then let a film slide there on that face (free slip under a no-slip wall)
+        w[w < W_MIN] = 0.0
         return w
 
     def cell_centres(self) -> np.ndarray:

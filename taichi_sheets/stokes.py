@@ -523,7 +523,7 @@ class StokesSolver:
         slip = v._slip()
         coef = dt / (density * g.dx * g.dx)
         visc._fractions(dim, g.rho, g.solid_cell, g.res3, v.vol)
-        visc._weights(dim, False, v.vol, g.solid_cell, v.mu, g.w, g.res3, v.resf, slip, int(v.params.film_drag),
+        visc._weights(dim, False, v.vol, g.rho, g.solid_cell, v.mu, g.w, g.res3, v.resf, slip, int(v.params.film_drag),
                       coef, visc.MIN_DIAG, v.vcm, v.ve, v.vf, v.diag)
         if v.n_held:
             visc._hold(dim, g.u, v.hold_mask, v.hold_val, v.resf, v.diag)

@@ -116,7 +116,7 @@ def sheet_coverage(x: np.ndarray, radius: float, centre, r_in: float, r_out: flo
 
 
 def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0, length: float = 32.0,
-                 params=None, upper_viscosity: float | None = None) -> dict:
+                 params=None, upper_viscosity: float | None = None, floor: str = "wall") -> dict:
     """A Nusselt film of honey on a slope (SPEC §11): u(y) = (g sinθ/ν)(hy − y²/2), surface speed
     g sinθ h²/(2ν), start-up time constant 4h²/(π²ν).
 
@@ -130,26 +130,34 @@ def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0,
 
     `upper_viscosity` (Pa·s): the film's upper half is a second liquid of that viscosity (per-particle
     μ, SPEC §11); the shear stress ρg sinθ (h − y) is then unchanged and u(y) = ∫₀ʸ ρg sinθ (h − s)/μ(s) ds
-    (the time constant is not fitted: it has no single exponent)."""
+    (the time constant is not fitted: it has no single exponent).
+
+    `floor`: "wall" (the domain's floor) or "collider" (a slab 2 cells thick lying on it: the film runs on
+    a collider's no-slip face, as the blood-spurt's sheet on its wall)."""
     from . import transfer
     from .config import ViscosityParams
     from .materials import HONEY
-    from .scene import LiquidBody, Scene
+    from .scene import LiquidBody, Scene, Solid
     from .shapes import Box
     from .solver import Simulation
     from .viscosity import ViscositySolver
+    if floor not in ("wall", "collider"):
+        raise ValueError(f"floor = {floor!r} is not valid: one of wall, collider")
     vp = params or ViscosityParams(tol=1e-7)
     t_start = time.perf_counter()
     L = length * h
+    res = int(round(length * cells_across_h))
+    off = 0 if floor == "wall" else 2               # cells of collider under the film
+    y0 = off * L / res
     h1 = h if upper_viscosity is None else 0.5 * h
-    bodies = [LiquidBody(Box((0.0, 0.0), (L, h1)))]
+    bodies = [LiquidBody(Box((0.0, y0), (L, y0 + h1)))]
     if upper_viscosity is not None:
         if cells_across_h % 2:
             raise ValueError(f"cells_across_h = {cells_across_h}: a layered film needs an even number")
-        bodies.append(LiquidBody(Box((0.0, h1), (L, h)), viscosity=float(upper_viscosity)))
-    scene = Scene("film", 2, (L, 2 * h), liquids=bodies, material=HONEY)
-    sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="false")),
-                     res=int(round(length * cells_across_h)))
+        bodies.append(LiquidBody(Box((0.0, y0 + h1), (L, y0 + h)), viscosity=float(upper_viscosity)))
+    solids = [Solid(Box((-1.0, -1.0), (L + 1.0, y0)))] if off else []
+    scene = Scene("film", 2, (L, 2 * h + y0), liquids=bodies, solids=solids, material=HONEY)
+    sim = Simulation(scene, SolverParams(viscosity=ViscosityParams(enabled="false")), res=res)
     sim.cells_sort.sort(sim.p)
     transfer.p2g(sim.p, sim.cells_sort, sim.grid, sim.params.p2g_support, False)
     g = sim.grid
@@ -180,7 +188,7 @@ def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0,
             iters += vs.solve(dt, HONEY.density)["iters"]
             t += dt
             if record:
-                out.append((t, float(g.u.to_numpy()[ix, :n + 1, 0].max())))
+                out.append((t, float(g.u.to_numpy()[ix, off:off + n + 1, 0].max())))
         return out
 
     g.u.from_numpy(np.zeros(g.u.shape + (2,), np.float32))
@@ -191,15 +199,15 @@ def nusselt_film(cells_across_h: int, h: float = 0.008, slope_deg: float = 30.0,
         slope = float("nan")
     tau_slow = 4 * h * h / (math.pi ** 2 * min(nu, nu2))
     run(2 * tau_slow, 12)  # to the steady state: each big step leaves ≤ 1/3 of the slowest mode
-    col = g.u.to_numpy()[ix, :n + 1, 0]
+    col = g.u.to_numpy()[ix, off:off + n + 1, 0]
     us = float(col.max())
     # the volume flux per unit width through the middle column's x-faces, each weighted by its liquid fraction
     # (what carries the particles): exactly g sinθ h³/(3ν) for one liquid
     resf = vs.resf
     vf = vs.vf.to_numpy().reshape(resf[1], resf[0], 2)[:, ix, 0]
-    flux = float(g.dx * np.sum(vf[:g.res[1]] * g.u.to_numpy()[ix, :g.res[1], 0]))
+    flux = float(g.dx * np.sum(vf[off:g.res[1]] * g.u.to_numpy()[ix, off:g.res[1], 0]))
     flux_exact = gs * h ** 3 / (3 * nu) if upper_viscosity is None else float("nan")
-    return dict(case="nusselt_film" if upper_viscosity is None else "layered_film", cells_across_h=n, h_m=h,
+    return dict(case="nusselt_film" if upper_viscosity is None else "layered_film", cells_across_h=n, h_m=h, floor=floor,
                 slope_deg=slope_deg, nu_m2_s=nu, upper_nu_m2_s=nu2,
                 surface_speed=us, surface_speed_exact=us_exact, surface_error=us / us_exact - 1.0,
                 flux_error=flux / flux_exact - 1.0,

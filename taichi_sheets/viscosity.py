@@ -85,32 +85,55 @@ FILM_MIN = 0.2  # thinnest film (cells) the wall-drag correction reads: its weig
 
 
 @ti.func
-def _film_drag(dim: ti.template(), vol: ti.types.ndarray(), I, a: ti.template(), b: ti.template(), res):
-    """Factor on the no-slip shear weight of edge (a, b) at I on a domain wall where the liquid along the
-    wall is thinner than the grid resolves: 1.5·(Δx/h)², at least 1, h the liquid in the two cell rows
-    along the wall (their fractions, cells). A film of thickness h on a no-slip wall is sheared across h
-    (wall stress 3μū/h: drag 3ν/h² on its mean speed ū, flux g sinθ h³/(3ν) down a slope), but the grid
-    shears the wall's cells over Δx/2 whatever h is, so below a cell the drag per unit mass stopped
-    growing as the film thinned: a film half a cell thick slid 3.96× too fast down a slope, and the blood
-    drop's lamella (under half a cell) slid on to the walls. A face next to the wall carries the film's
-    mean speed (its fraction × Δx is h), so the factor makes its drag 3ν/h²: nusselt_film's flux 0.88 of
-    exact at ½ cell and 1.000 at 1 (1.5× with the plain weight, whose bottom face read the surface speed);
-    the factor is 1 from h = √1.5 cells on (flux +12 % at 2 cells, +3 % at 4: resolved)."""
+def _blocked(dim: ti.template(), solid: ti.types.ndarray(), J, res):
+    """Cell J lies outside the domain or inside a collider."""
+    out = True
+    if inside(dim, J, res):
+        out = solid[lin(dim, J, res)] != 0
+    return out
+
+
+@ti.func
+def _film_drag(dim: ti.template(), vol: ti.types.ndarray(), rho: ti.types.ndarray(), solid: ti.types.ndarray(), I,
+               a: ti.template(), b: ti.template(), res):
+    """Factor on the no-slip shear weight of edge (a, b) at I on a wall (the domain's or a collider's:
+    the two cells on one side of the edge along a or b blocked, the two on the other open) where the
+    liquid along the wall is thinner than the grid resolves: 1.5·(Δx/h)², at least 1, h the liquid in
+    the two open cell rows along the wall (their fractions, cells; a blocked second row holds none). A
+    film of thickness h on a no-slip wall is sheared across h (wall stress 3μū/h: drag 3ν/h² on its
+    mean speed ū, flux g sinθ h³/(3ν) down a slope), but the grid shears the wall's cells over Δx/2
+    whatever h is, so below a cell the drag per unit mass stopped growing as the film thinned: a film
+    half a cell thick slid 3.96× too fast down a slope, and the blood drop's lamella (under half a
+    cell) slid on to the walls. A face next to the wall carries the film's mean speed (its fraction ×
+    Δx is h), so the factor makes its drag 3ν/h²: nusselt_film's flux 0.88 of exact at ½ cell and
+    1.000 at 1 (1.5× with the plain weight, whose bottom face read the surface speed); the factor is 1
+    from h = √1.5 cells on (flux +12 % at 2 cells, +3 % at 4: resolved). A collider's staircase has
+    such straight stretches between its steps (its corners have 1 or 3 open cells: no film there); the
+    density's B-spline is mirrored at the domain's walls but not at a collider's, so the mass it spread
+    into the collider's cell (raw ρ) is added back to the first row, as the mirror would (a film ½ / 1
+    cell thick on a collider read 0.18 / 0.43 of its flux without it)."""
     f = 1.0
     for n in ti.static((a, b)):
         t = a + b - n
-        lo = I[n] == 0
-        hi = I[n] == res[n]
-        if (lo or hi) and I[t] > 0 and I[t] < res[t]:
+        en = unit(dim, n)
+        et = unit(dim, t)
+        # the four cells around the edge: I − o_a·e_a − o_b·e_b; along n the side o_n = 1 is below the edge
+        lo_blocked = _blocked(dim, solid, I - en, res) and _blocked(dim, solid, I - en - et, res)
+        hi_blocked = _blocked(dim, solid, I, res) and _blocked(dim, solid, I - et, res)
+        if lo_blocked != hi_blocked:
             h = 0.0
             for row in ti.static(range(2)):
                 r = 0.0
                 for o in ti.static(range(2)):
-                    J = I - o * unit(dim, t)
-                    J[n] = row
-                    if hi:
-                        J[n] = res[n] - 1 - row
-                    r += 0.5 * vol[lin(dim, J, res)]
+                    J = I - o * et + row * en
+                    if hi_blocked:
+                        J = I - o * et - (row + 1) * en
+                    if not _blocked(dim, solid, J, res):
+                        r += 0.5 * vol[lin(dim, J, res)]
+                        if ti.static(row == 0):
+                            K = J - en if lo_blocked else J + en
+                            if inside(dim, K, res):
+                                r += 0.5 * ti.min(ti.max(rho[lin(dim, K, res)], 0.0), 1.0)
                 h += _fraction(r)
             f = ti.max(1.0, 1.5 / ti.max(h, FILM_MIN) ** 2)
     return f
@@ -138,7 +161,8 @@ def _fractions(dim: ti.template(), rho: ti.types.ndarray(), solid: ti.types.ndar
 
 
 @ti.kernel
-def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray(), solid: ti.types.ndarray(),
+def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray(), rho: ti.types.ndarray(),
+             solid: ti.types.ndarray(),
              mu: ti.types.ndarray(),
              w: ti.types.ndarray(), res: ivec3, resf: ivec3, slip: ti.f32, film: ti.i32, coef: ti.f32,
              min_diag: ti.f32,
@@ -185,7 +209,7 @@ def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray
                         # the wall's shear twice
                         s = 0.25 * m * _fraction(0.25 * r) * (0.25 * n_open)
                         if film != 0 and slip < 0.0 and n_open == 2:
-                            s *= _film_drag(dim, vol, I, a, b, res)
+                            s *= _film_drag(dim, vol, rho, solid, I, a, b, res)
                     ve[f][a + b - 1] = s
     for f in range(ncells(dim, resf)):
         I = unlin(dim, f, resf)
@@ -689,7 +713,7 @@ class ViscositySolver:
         slip = self._slip()
         coef = dt / (density * g.dx * g.dx)
         _fractions(dim, g.rho, g.solid_cell, g.res3, self.vol)
-        _weights(dim, lap, self.vol, g.solid_cell, self.mu, g.w, g.res3, self.resf, slip, int(prm.film_drag), coef,
+        _weights(dim, lap, self.vol, g.rho, g.solid_cell, self.mu, g.w, g.res3, self.resf, slip, int(prm.film_drag), coef,
                  MIN_DIAG, self.vcm, self.ve, self.vf, self.diag)
         if self.n_held:
             _hold(dim, g.u, self.hold_mask, self.hold_val, self.resf, self.diag)

@@ -31,6 +31,25 @@ def test_a_film_thinner_than_the_grid_carries_its_exact_flux(cells, bound):
     assert abs(r["flux_error"]) <= bound, r
 
 
+@pytest.mark.parametrize("cells", [0.5, 1])
+def test_a_thin_film_on_a_collider_slides_as_on_the_domain_floor(cells):
+    """The film drag on a collider's no-slip face (the blood-spurt's wall), not only the domain's: the
+    same film on a slab 2 cells thick lying on the floor moves at the floor film's speed. Measured
+    collider/floor surface speed 0.98 (½ cell) and 1.000 (1 cell). Without the drag on colliders it read
+    the ½-cell film's plain-grid speed (~3×); with the drag but without the density the collider's cells
+    took from the first row (the B-spline is mirrored at domain walls only): 0.34 / 0.57. Also the face
+    inside the slab that round-off left 1e-14 open (a collider face on a grid line) let a 4-cell film
+    slide at 21× its speed until `grid.W_MIN` closed it."""
+    floor = nusselt_film(cells)
+    slab = nusselt_film(cells, floor="collider")
+    ratio = slab["surface_speed"] / floor["surface_speed"]
+    print(cells, ratio, floor["surface_error"], slab["surface_error"])
+    assert abs(ratio - 1.0) <= 0.04, (floor, slab)
+    free = nusselt_film(cells, floor="collider", params=ViscosityParams(tol=1e-7, film_drag=False))
+    assert free["surface_speed"] > 1.3 * slab["surface_speed"]   # the drag holds it (measured 1.5× at 1 cell)
+    assert abs(nusselt_film(4, floor="collider")["flux_error"]) <= 0.05
+
+
 def test_a_layered_film_of_two_viscosities_follows_its_exact_profile():
     """Per-particle μ: honey (10 Pa·s) under a 0.5 Pa·s layer, each h/2 deep; u(y) = ∫ρg sinθ (h − s)/μ(s) ds.
     Measured profile error 5.4, 1.4, 0.34 % at 4, 8, 16 cells across h (second order), surface speed
