@@ -77,12 +77,14 @@ def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), dep: ti.types.ndarra
             n = nrm[c]
             for a in ti.static(range(dim)):
                 lo, hi, slo, shi = _stencil(dim, I, a, res)
-                # a neighbour whose normal faces away from this cell's lies across the medial axis of a
-                # body under ~3 cells thick (a sheet's other face): differencing across it read the flip
-                # of n as κ ≈ 1/Δx all along a flat sheet (so the sheet's pressure was uniform and its
-                # free end did not retract); difference one-sided towards this cell's own face instead.
-                # Not in cells over a cell deep, whose normals are the bulk's noise in ρ (and whose κ
-                # neither the filter nor the solve reads)
+                # a neighbour behind this cell's face whose normal faces away from it lies across the
+                # medial axis of a body under ~3 cells thick (a sheet's other face): differencing across
+                # it read the flip of n as κ ≈ 1/Δx all along a flat sheet (so the sheet's pressure was
+                # uniform and its free end did not retract); difference one-sided towards this cell's own
+                # face instead. Across an AIR gap (a notch closing, a rope laid onto its pile) the normals
+                # face each other and the difference stays central: the notch's strong negative κ is
+                # real. Not in cells over a cell deep, whose normals are the bulk's noise in ρ (and
+                # whose κ neither the filter nor the solve reads)
                 mhi = nrm[hi]
                 mlo = nrm[lo]
                 mhi[a] *= shi   # a mirror image's normal (_stencil)
@@ -90,10 +92,10 @@ def _curvature(dim: ti.template(), nrm: ti.types.ndarray(), dep: ti.types.ndarra
                 nhi = mhi[a]
                 nlo = mlo[a]
                 span = 2.0
-                if mhi.dot(n) < 0.0 and dep[c] < 1.0:
+                if mhi.dot(n) < 0.0 and dep[c] < 1.0 and n[a] < 0.0 and nhi > 0.0:
                     nhi = n[a]
                     span -= 1.0
-                if mlo.dot(n) < 0.0 and dep[c] < 1.0:
+                if mlo.dot(n) < 0.0 and dep[c] < 1.0 and n[a] > 0.0 and nlo < 0.0:
                     nlo = n[a]
                     span -= 1.0
                 if span > 0.0:
