@@ -2,7 +2,7 @@
 centimetres, piles up, buckles and coils (SPEC §11).
 
 Defaults: 50 Pa·s (honey at ~14 °C), a 4 mm nozzle, 0.63 mL/s (5 cm/s at the nozzle), a 4 cm fall onto
-the floor of a 2 cm wide domain. ν = μ/ρ ≈ 0.035 m²/s, so the rope's length scale (ν²/g)^(1/3) ≈ 5 cm is
+the floor of a 3 cm wide domain. ν = μ/ρ ≈ 0.035 m²/s, so the rope's length scale (ν²/g)^(1/3) ≈ 5 cm is
 about the fall height: viscous forces carry the rope most of the way (the viscous-to-gravitational
 range of Ribe 2004, where ropes coil at a few Hz, SPEC §11). Steady coiling lays the rope down at
 its own speed, Ω·R = U₁. The nozzle holds the liquid in its mouth (the rope hangs from it), the floor is
@@ -15,21 +15,26 @@ The rope buckles by ~1 s and coils on its pile. The scene uses the coupled Stoke
 normal stress against σκ at its surface as one condition (Larionov et al. 2017 find decoupled schemes fail to
 coil). Its emitted particles are jittered by 0.1·d0 (`jitter`, drawn from `--seed`): the nozzle's lattice disc in
 the square domain is mirror-symmetric, a fold keeps a mirror plane and a coil does not, and without the jitter
-every run folded in the domain's diagonal plane (session 14). Measured with `validation.coil_from_cache` from
-frame 24 (1 s) to 48, seeds 0 / 1 (session 15): Ω = 12.6 / 12.5 rad/s (opposite senses), R = 4.8 / 4.6 mm,
-Ω·R/U₁ = 0.88 / 1.11 over 1.8 / 2.0 turns, circling (from frame 36: 1.30 / 1.38: the coil tightens and speeds
-up as the pile grows). The coil is fragile: each of two small changes tried in session 16 made the default
-run fold (the drag on films thinner than a cell, which the blood scene needs, and a κ rule at sheets' medial
-axes: 0.3–0.4 turns by frame 34–48, not circling), so this scene runs without the film drag
-(`viscosity.film_drag=false`) until the coil is robust. The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
+every run folded in the domain's diagonal plane (session 14). The rope first piles straight up into a
+short tower (to ~0.9 s) that then topples as a whole, throwing the laying point 7–11 mm off the axis: in the
+2 cm domain of sessions 13–16 it struck the side wall (within 0.2 mm of it from frame 24 on, in every run
+looked at) and the pile stayed against it, so whether the rope then coiled or folded along the wall's normal
+turned on small changes (session 16: the sub-cell film drag, or a κ rule at sheets' medial axes, each made
+seed 0 fold, 0.1–0.3 turns). In 3 cm the walls are 15 mm away and the rope coils with both on. Measured with
+`validation.coil_from_cache` from frame 24 (1 s) to 48 (session 17, defaults): seed 0 Ω = 13.3 rad/s,
+R = 5.3 mm, U₁ = 66 mm/s, Ω·R/U₁ = 1.08 over 2.0 turns, circling (from frame 36: 1.28, the coil tightening
+on its growing pile); seed 1 Ω = 11.1 rad/s (the other sense), Ω·R/U₁ = 0.83 over 1.7 turns (1.06 from frame 36); without the
+film drag (seed 0) 1.15 over 2.3 turns. The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
 at ~ρgh³/(μL) ≈ 2 mm/s. Until session 15 the position correction's springs relaxed the particles' lattice
 strain (an elastic force the liquid does not have; an overdamped drop relaxed 1.42× too fast), which spread
 the pile into a flat ring and helped the rope coil at res 48; with the springs scaled by the cell Reynolds
 number (1e-3 here: `correction.reynolds_limited`) a rope 3.5 cells across at the bottom (res 48) piled into a
 folded tower (seed 0: 0.45 turns) or laid one loose loop (seed 1: 1.0 turn, Ω·R/U₁ 0.61), hence res 64. Air
 is entrained where the rope lays itself onto the pile (`entrain`, a look parameter). The grid's capillary
-waves are overdamped (μ/√(ρσΔx) ≈ 210), so the scene lifts the capillary limit (`solver`); `run honey` takes
-7 min 44 s here (2-core CPU, with pictures; 62 MINRES iterations a substep). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and
+waves are overdamped (μ/√(ρσΔx) ≈ 210), so the scene lifts the capillary limit (`solver`); `run honey` took
+15 min 36 s with pictures on session 17's 2-core CPU (891 s simulating, 64 MINRES iterations a substep; the
+2 cm domain simulated in 721 s that day, in 594 s in session 16, and its whole run took 7 min 44 s in session 15:
+this machine's speed varies by ~1.2× from day to day, about what the wider domain costs: 891/721 = 1.24). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and
 only piles up.
 """
 import math
@@ -42,7 +47,7 @@ SUMMARY = "honey (50 Pa·s) poured from a 4 mm nozzle falls 4 cm onto a plate, b
 
 
 def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: float = 6.3e-7, fall: float = 0.04,
-          width: float = 0.02, pour_time: float = 10.0, bubble_radius: float = 4e-4, entrain: float = 0.5) -> Scene:
+          width: float = 0.03, pour_time: float = 10.0, bubble_radius: float = 4e-4, entrain: float = 0.5) -> Scene:
     """Honey `viscosity` (Pa·s), `nozzle` diameter (m), `flow` rate (m³/s), the `fall` from nozzle to
     plate (m), the domain `width` (m), pouring for `pour_time` s; air bubbles of `bubble_radius` (m)
     trapped where the rope lays itself onto its pile, `entrain` the share of the squeezed-out air that stays."""
@@ -69,7 +74,4 @@ def build(dim: int = 3, viscosity: float = 50.0, nozzle: float = 0.004, flow: fl
                  # jump is stable up to μΔx/σ ≈ 0.65 s, far above Brackbill's 1.2 ms (34 substeps a frame)
                  # the coupled Stokes solve (the split step folds the rope); emitted particles jittered by
                  # 0.1·d0 from --seed: with the nozzle's mirror-symmetric lattice every run folded (docstring).
-                 # Without the sub-cell film drag: with it the default run folds (0.38 turns by frame 34, not
-                 # circling; session 16), the coil being that sensitive to the pile's first contact (open)
-                 solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1",
-                         "viscosity.film_drag": "false"})
+                 solver={"surface_tension.viscous_cfl": "1", "viscosity.coupling": "stokes", "jitter": "0.1"})
