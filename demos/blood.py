@@ -12,11 +12,13 @@ impact on a smooth floor; the lamella should reach ~0.9·We^¼ ≈ 5.6 D, Clanet
 The lamella thins below a cell within 2 ms (0.17 mm from 4 ms on, under half a cell), where the floor's
 drag on a film thinner than a cell holds it (wall stress 3μū/h: viscosity._film_drag). Measured at the
 defaults (res 120): the stain's radius (98th percentile of the particles' distance from the axis) peaks
-at 2.56 D at 7-9 ms, D_max/D0 = 5.1, against 4.79 from Laan et al. 2014's fit to blood drops (+7 %) and
-5.6 from Clanet et al. 2004 (−9 %), then recoils to 2.27 D by 37 ms. Without the film drag the lamella
-slid on to the walls (5 D) by 5 ms. Still missing: tension on sheets under ~2 cells thick (a sheet one
-cell thick does not retract: tests/test_surface_tension.py), contact-line physics (the floor wets
-neutrally), and the lattice's seeding leaves thin seams along the axes."""
+at 2.54 D at 7 ms, D_max/D0 = 5.1, against 4.79 from Laan et al. 2014's fit to blood drops (+7 %) and
+5.6 from Clanet et al. 2004 (−9 %), then recoils to 2.14 D by 37 ms (session 17, with the medial-axis κ rule;
+session 16's run reads 2.56 / 2.13 D by the same measure). Without the film drag the lamella slid on to the walls (5 D) by 5 ms.
+Still missing: contact-line physics (the floor wets neutrally), and the stain thins along seams on the grid's x and
+z axes through the impact point, which open into holes by 16–40 ms (tension retracting their edges). They are the
+grid's, not the seeding lattice's: `--set jitter=0.1` keeps them, and so does an impact axis 0.3 cells off the
+grid planes (session 17)."""
 import math
 
 from taichi_sheets.materials import BLOOD
