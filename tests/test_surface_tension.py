@@ -165,7 +165,8 @@ def test_blood_spurt_scene_pulses_an_arterial_jet_at_a_wall():
 
 @pytest.mark.parametrize("cells", [1, 2, 4])
 def test_a_free_sheet_retracts_at_the_taylor_culick_speed(cells):
-    """Measured: 0.78 / 0.82 / 0.84 of √(2σ/(ρh)) at 1 / 2 / 4 cells thick. Before session 16 a sheet
+    """Measured: 0.77 / 0.81 / 0.84 of √(2σ/(ρh)) at 1 / 2 / 4 cells thick (the medial-axis rule in
+    surface_tension._curvature). Before session 17 a sheet
     one cell thick did not retract at all and one 2 cells thick at 0.36: the level set's ∇·n differenced
     the flip of the normal across the sheet's middle as κ ≈ 1/Δx all along it, so its pressure was
     uniform and only the clamp's difference at the end pulled (the blood lamella flew on to the walls)."""
@@ -173,7 +174,8 @@ def test_a_free_sheet_retracts_at_the_taylor_culick_speed(cells):
     r = sheet_retraction(cells, res=80)
     print(r)
     assert 0.7 <= r["ratio"] <= 1.1, r
-    assert r["retracted_m"] > 0.5 * r["v_tc"] * 0.02, r   # over its 20 ms (measured 6.4 / 5.6 / 3.7 mm)
+    assert r["retracted_m"] > 0.5 * r["v_tc"] * 0.02, r   # over its 20 ms (measured 6.3 / 5.5 / 3.7 mm)
+    assert r["n_inserted"] <= 0.05 * r["particles"], r   # the sheet stage does not refill it (measured 0)
 
 
 def test_overdamped_capillary_waves_lift_the_capillary_time_step():
