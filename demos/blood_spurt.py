@@ -11,10 +11,12 @@ Weber number ρU²d/σ ≈ 150 and its Reynolds number ρUd/μ ≈ 1200: the she
 inertial, its rim tension-bound.
 
 Defaults: 64 cells across the 3 cm domain (the jet 4.3 cells across), 36 frames at 120 fps (0.3 s:
-the first spurt). The sheet on the wall soon thins below two cells: its edge flies on instead of
-gathering into a bounded rim. The `blood` scene's lamella is held by the drag on films thinner than a
-cell (viscosity._film_drag), which acts at the domain's walls only; this wall is a slanted collider
-(the open surface-tension issue)."""
+the first spurt). The sheet on the wall soon thins below two cells. The drag on films thinner than a cell
+(viscosity._film_drag) acts on this slanted collider too since session 17 (on the flat stretches of its
+staircase), as on the floor, and tension acts on sheets under 2 cells (the medial-axis κ rule): the sheet on
+the wall and the pool on the floor now hold together where they broke into fragments (docs/images: re-rendered
+in session 17; 891 s with pictures beside other runs, 71 k particles at the end); its edge still throws
+droplets rather than gathering into a bounded rim."""
 import math
 
 from taichi_sheets.materials import BLOOD
