@@ -110,8 +110,10 @@ def _film_drag(dim: ti.template(), vol: ti.types.ndarray(), rho: ti.types.ndarra
     from h = √1.5 cells on (flux +12 % at 2 cells, +3 % at 4: resolved). A collider's staircase has
     such straight stretches between its steps (its corners have 1 or 3 open cells: no film there); the
     density's B-spline is mirrored at the domain's walls but not at a collider's, so the mass it spread
-    into the collider's cell (raw ρ) is added back to the first row, as the mirror would (a film ½ / 1
-    cell thick on a collider read 0.18 / 0.43 of its flux without it)."""
+    into the collider's cell (raw ρ) is added back to the first row, as the mirror would: a film ½ / 1 cell
+    thick on a collider moves at 0.98 / 1.000 of the same film's speed on the domain's floor (0.34 / 0.57
+    without it). Its flux read as Σ V_f·u stays 0.52 / 0.76 of exact there: the face fractions miss the
+    same leaked mass (the collider's density is not mirrored: open)."""
     f = 1.0
     for n in ti.static((a, b)):
         t = a + b - n
