@@ -23,8 +23,9 @@ turned on small changes (session 16: the sub-cell film drag, or a κ rule at she
 seed 0 fold, 0.1–0.3 turns). In 3 cm the walls are 15 mm away and the rope coils with both on. Measured with
 `validation.coil_from_cache` from frame 24 (1 s) to 48 (session 17, defaults): seed 0 Ω = 13.3 rad/s,
 R = 5.3 mm, U₁ = 66 mm/s, Ω·R/U₁ = 1.08 over 2.0 turns, circling (from frame 36: 1.28, the coil tightening
-on its growing pile); seed 1 Ω = 11.1 rad/s (the other sense), Ω·R/U₁ = 0.83 over 1.7 turns (1.06 from frame 36); without the
-film drag (seed 0) 1.15 over 2.3 turns. The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
+on its growing pile); seed 1 Ω = 11.1 rad/s (the other sense), Ω·R/U₁ = 0.83 over 1.7 turns (1.06 from frame 36); seed 2 Ω = 14.6
+rad/s, R = 5.5 mm, 1.22 over 2.3 turns (1.45 from frame 36: over the issue's 20 % band); without the film drag
+(seed 0) 1.15 over 2.3 turns. The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
 at ~ρgh³/(μL) ≈ 2 mm/s. Until session 15 the position correction's springs relaxed the particles' lattice
 strain (an elastic force the liquid does not have; an overdamped drop relaxed 1.42× too fast), which spread
 the pile into a flat ring and helped the rope coil at res 48; with the springs scaled by the cell Reynolds
