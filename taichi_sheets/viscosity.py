@@ -197,9 +197,8 @@ def _weights(dim: ti.template(), laplacian: ti.template(), vol: ti.types.ndarray
                             mhi = ti.max(mhi, mu[k])
                             if mu[k] > 0.0:
                                 inv += 1.0 / mu[k]
-                            if inside(dim, J, res):
-                                if solid[k] == 0:
-                                    n_open += 1
+                            if not _blocked(dim, solid, J, res):
+                                n_open += 1
                         if mhi > mlo:
                             # two liquids meet at the edge: the shear stress across their interface is
                             # continuous, so its μ is the harmonic mean (a layered film's exact rate)
