@@ -513,11 +513,16 @@ class PressureSolver:
         off, res = self.levels[level]
         return self.atomic_backend or self.rows.n[level] * int(res[0]) >= PARALLEL_CELLS
 
+    def cycle(self) -> tuple:
+        """This solve's V-cycle as `multigrid.vcycle`'s arguments (arrays, parallel_cells, ν, ω, coarse
+        sweeps, rows, Gauss–Seidel), for a caller that runs it beside another (stokes.py)."""
+        prm = self.params
+        return ((self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), PARALLEL_CELLS, prm.mg_smooth,
+                prm.mg_omega, prm.mg_coarse_smooth, self.rows, prm.mg_smoother == "gauss-seidel")
+
     def _vcycle(self):
         """mx[level 0] ← M⁻¹ mb[level 0]: one symmetric V-cycle (or one Jacobi step)."""
-        prm = self.params
-        vcycle(self.dim, (self.mtype, self.diag, self.wlo, self.mx, self.mb, self.mr), PARALLEL_CELLS, prm.mg_smooth,
-               prm.mg_omega, prm.mg_coarse_smooth, self.rows, prm.mg_smoother == "gauss-seidel", flat=self.atomic_backend)
+        vcycle(self.dim, *self.cycle(), flat=self.atomic_backend)
 
     def solve(self, tol_abs: float, levels_built: bool = False) -> tuple[int, float]:
         """Solve A q = b to max|r| ≤ tol_abs by multigrid-preconditioned CG; return (iterations, max|r|).

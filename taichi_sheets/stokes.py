@@ -41,7 +41,7 @@ from .linsolve.minres import MINRES
 from .linsolve.multigrid import vcycle
 from .linsolve.cg import BLOCK
 from .pressure import _kappa_gamma
-from .viscosity import _corner, _edge_ok, _fidx, _from_mg, _mg_coarsen, _mg_fine, _open, _tangential, _to_mg
+from .viscosity import _corner, _edge_ok, _fidx, _mg_coarsen, _mg_fine, _open, _tangential
 
 # The mass of an air face inside a stress stencil (× its open fraction): the viscous solve's optimum
 # gives such faces no mass; the dual system needs some. A rotating blob lost 11.7, 1.4, 0.31 % of its
@@ -115,6 +115,12 @@ def _faces(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(
 def _jt(dim: ti.template(), y: ti.types.ndarray(), minv: ti.types.ndarray(), w: ti.types.ndarray(),
         vcm: ti.types.ndarray(), ve: ti.types.ndarray(), pmask: ti.types.ndarray(), res: ivec3, resf: ivec3,
         slip: ti.f32, oe: ti.i32, op: ti.i32, h: ti.types.ndarray(), lo: ivec3, fs: ivec3):
+    _jt_body(dim, y, minv, w, vcm, ve, pmask, res, resf, slip, oe, op, h, lo, fs)
+
+
+@ti.func
+def _jt_body(dim: ti.template(), y: ti.template(), minv: ti.template(), w: ti.template(), vcm: ti.template(),
+             ve: ti.template(), pmask: ti.template(), res, resf, slip, oe, op, h: ti.template(), lo, fs):
     """h ← V⁻¹ Jᵀ y on the unknown faces (in the box lo + [0, fs)): the stresses' divergence (the
     transpose of the strain samples, walls' ghosts included, as viscosity._apply) plus G q."""
     ne = 1 if ti.static(dim == 2) else 3
@@ -158,6 +164,13 @@ def _j(dim: ti.template(), rhs: ti.template(), h: ti.types.ndarray(), y: ti.type
        vcm: ti.types.ndarray(), ve: ti.types.ndarray(), w: ti.types.ndarray(), pmask: ti.types.ndarray(),
        res: ivec3, resf: ivec3, slip: ti.f32, coef: ti.f64, target: ti.f64, oe: ti.i32, op: ti.i32,
        out: ti.types.ndarray(), lo: ivec3, cs: ivec3, es: ivec3):
+    _j_body(dim, rhs, h, y, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, out, lo, cs, es)
+
+
+@ti.func
+def _j_body(dim: ti.template(), rhs: ti.template(), h: ti.template(), y: ti.template(), vcm: ti.template(),
+            ve: ti.template(), w: ti.template(), pmask: ti.template(), res, resf, slip, coef, target, oe, op,
+            out: ti.template(), lo, cs, es):
     """out ← J h + diag(k⁻¹, 0) y (the operator, after _jt); with `rhs`, out ← J h + (0; target)
     for h = u** (the right-hand side). Only the samples in the boxes lo + [0, cs) (cells) and
     lo + [0, es) (edges) are visited; the others are not unknowns and stay 0."""
@@ -309,10 +322,9 @@ def _pressure_out(dim: ti.template(), y: ti.types.ndarray(), pmask: ti.types.nda
 # as `_schur_viscous` estimates it, ≈ 0 beside air faces). The preconditioner's face masses are
 # floored (`_velocity_masses`). MINRES 60–90 iterations a substep on the honey scene (21×48×21).
 
-@ti.kernel
-def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.types.ndarray(), x: ti.types.ndarray(),
-            vcm: ti.types.ndarray(), ve: ti.types.ndarray(), pmask: ti.types.ndarray(), res: ivec3, resf: ivec3,
-            coef: ti.f64, oe: ti.i32, op: ti.i32, nu: ti.i32, out: ti.types.ndarray(), lo: ivec3, es: ivec3):
+@ti.func
+def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.template(), x: ti.template(), vcm: ti.template(),
+            ve: ti.template(), pmask: ti.template(), res, resf, coef, oe, op, nu, out: ti.template(), lo, es):
     """On t = J u: the strain samples become the stresses K ⊙ L u (the edges in _j's box lo + [0, es));
     the pressure rows' Gᵀu go to out's q part (negated for the right-hand side; every cell's, so
     that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q (0 for the rhs)."""
@@ -335,9 +347,9 @@ def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.types.ndarray(), x: ti
             t[oe + f * ne + k] *= coef * ti.cast(ve[f][k], ti.f64)
 
 
-@ti.kernel
-def _primal_u(rhs: ti.template(), x: ti.types.ndarray(), h: ti.types.ndarray(), minv: ti.types.ndarray(),
-              u0: ti.types.ndarray(), u2: ti.types.ndarray(), nu: ti.i32, out: ti.types.ndarray()):
+@ti.func
+def _primal_u(rhs: ti.template(), x: ti.template(), h: ti.template(), minv: ti.template(), u0: ti.template(),
+              u2: ti.template(), nu, out: ti.template()):
     """The velocity rows from h = V⁻¹(Lᵀτ + Gq): A δ + G q = V(δ + h); the rhs −V h − g (h of K L u*,
     g the known air pressure's force, = V(u* − u**))."""
     for i in range(nu):
@@ -348,6 +360,24 @@ def _primal_u(rhs: ti.template(), x: ti.types.ndarray(), h: ti.types.ndarray(), 
             else:
                 v = (x[i] + h[i]) / ti.cast(minv[i], ti.f64)
         out[i] = v
+
+
+@ti.kernel
+def _primal(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), t: ti.types.ndarray(),
+            u0: ti.types.ndarray(), u2: ti.types.ndarray(), minv: ti.types.ndarray(), vcm: ti.types.ndarray(),
+            ve: ti.types.ndarray(), w: ti.types.ndarray(), pmask: ti.types.ndarray(), res: ivec3, resf: ivec3,
+            slip: ti.f32, coef: ti.f64, target: ti.f64, oe: ti.i32, op: ti.i32, nu: ti.i32, h: ti.types.ndarray(),
+            out: ti.types.ndarray(), slo: ivec3, cs: ivec3, es: ivec3, flo: ivec3, fs: ivec3):
+    """out ← K x, the saddle point's operator (or, with `rhs`, its right-hand side from u0 = u*), as
+    the four passes J, K-scaling, Jᵀ and the velocity rows in one launch (a MINRES iteration's launches
+    cost ~0.5 ms of Python each on the CPU, as much as these loops)."""
+    if ti.static(rhs):  # J u* for the right-hand side, else J x
+        _j_body(dim, True, u0, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
+    else:
+        _j_body(dim, True, x, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
+    _kscale(dim, rhs, t, x, vcm, ve, pmask, res, resf, coef, oe, op, nu, out, slo, es)
+    _jt_body(dim, t, minv, w, vcm, ve, pmask, res, resf, slip, oe, op, h, flo, fs)
+    _primal_u(rhs, x, h, minv, u0, u2, nu, out)
 
 
 @ti.kernel
@@ -435,26 +465,33 @@ def _schur_viscous(dim: ti.template(), minv: ti.types.ndarray(), adiag: ti.types
 
 
 @ti.kernel
-def _to_pressure(r: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32, nc: ti.i32, mb: ti.types.ndarray()):
+def _to_blocks(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
+               mb: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32, nc: ti.i32, pb: ti.types.ndarray()):
+    """The preconditioner's right-hand sides: r's velocity part to the velocity V-cycles' levels
+    (viscosity._to_mg), its q part to the pressure V-cycle's."""
+    visc._to_mg_body(dim, r, offs, resf, mtype, mb)
     for c in range(nc):
-        mb[c] = ti.cast(r[nu + c], ti.f32) if pmask[c] == 1 else 0.0
+        pb[c] = ti.cast(r[nu + c], ti.f32) if pmask[c] == 1 else 0.0
 
 
 @ti.kernel
-def _from_pressure(mx: ti.types.ndarray(), r: ti.types.ndarray(), extra: ti.types.ndarray(), pmask: ti.types.ndarray(),
-                   nu: ti.i32, nc: ti.i32, z: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
-    """z's q part ← the V-cycle's P⁻¹r + the viscous term·r (Cahouet–Chabard); return r·z over the q part."""
+def _from_blocks(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
+                 px: ti.types.ndarray(), extra: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32, nc: ti.i32,
+                 r: ti.types.ndarray(), z: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
+    """z ← the V-cycles' results: the velocity part (viscosity._from_mg), the q part P⁻¹r + the viscous
+    term·r (Cahouet–Chabard); return r·z."""
+    ru = visc._from_mg_body(dim, mx, offs, resf, mtype, r, z, part)
     nb = (nc + BLOCK - 1) // BLOCK
     for blk in range(nb):
         acc = ti.cast(0.0, ti.f64)
         for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
             zz = ti.cast(0.0, ti.f64)
             if pmask[c] == 1:
-                zz = ti.cast(mx[c], ti.f64) + ti.cast(extra[c], ti.f64) * r[nu + c]
+                zz = ti.cast(px[c], ti.f64) + ti.cast(extra[c], ti.f64) * r[nu + c]
             z[nu + c] = zz
             acc += r[nu + c] * zz
         part[blk] = acc
-    return block_total(part, nb)
+    return ru + block_total(part, nb)
 
 
 @ti.kernel
@@ -585,12 +622,9 @@ class StokesSolver:
         t.fill(0.0)
 
         def operator(x, out, rhs=False):
-            _j(dim, True, self.ustar0 if rhs else x, t, v.vcm, v.ve, g.w, self.pmask, g.res3, v.resf, slip, coef,
-               target * g.dx if rhs else 0.0, self.oe, self.op, t, slo, cs, es)
-            _kscale(dim, rhs, t, x, v.vcm, v.ve, self.pmask, g.res3, v.resf, coef, self.oe, self.op, nu, out, slo, es)
-            _jt(dim, t, self.minv, g.w, v.vcm, v.ve, self.pmask, g.res3, v.resf, slip, self.oe, self.op, self.h,
-                flo, fs)
-            _primal_u(rhs, x, self.h, self.minv, self.ustar0, v.ustar, nu, out)
+            _primal(dim, rhs, x, t, self.ustar0, v.ustar, self.minv, v.vcm, v.ve, g.w, self.pmask, g.res3, v.resf,
+                    slip, coef, target * g.dx if rhs else 0.0, self.oe, self.op, nu, self.h, out, slo, cs, es, flo,
+                    fs)
 
         operator(mr.x, mr.b, rhs=True)
         # the preconditioner's hierarchies: velocity (viscosity.py's, on A's masses), pressure (the projection's)
@@ -608,13 +642,12 @@ class StokesSolver:
         varrays = (v.mg_mtype, v.mg_diag, v.mg_wlo, v.mg_x, v.mg_b, v.mg_r)
         nc = g.nc
 
-        def precond(r, z):
-            _to_mg(dim, r, v.mg_offs, v.resf, v.mg_mtype, v.mg_b)
-            vcycle(dim, varrays, visc.MG_PARALLEL_CELLS, 2, 0.67, 30, v.mg_rows, gs=True, flat=v.atomic)
-            ru = float(_from_mg(dim, v.mg_x, v.mg_offs, v.resf, v.mg_mtype, r, z, mr.part))
-            _to_pressure(r, self.pmask, nu, nc, pr.mb)
-            pr._vcycle()
-            return ru + float(_from_pressure(pr.mx, r, self.sextra, self.pmask, nu, nc, z, mr.part))
+        def precond(r, z):  # the velocity and pressure V-cycles side by side, their coarse levels in one launch
+            _to_blocks(dim, r, v.mg_offs, v.resf, v.mg_mtype, v.mg_b, self.pmask, nu, nc, pr.mb)
+            vcycle(dim, varrays, visc.MG_PARALLEL_CELLS, 2, 0.67, 30, v.mg_rows, gs=True, flat=v.atomic,
+                   also=pr.cycle())
+            return float(_from_blocks(dim, v.mg_x, v.mg_offs, v.resf, v.mg_mtype, pr.mx, self.sextra, self.pmask, nu,
+                                      nc, r, z, mr.part))
 
         # √(rᵀM⁻¹r) is about the error's energy norm, √(Σ V_f e_f² + ...): stop at an RMS velocity error
         # of tol·max|u| over the unknown faces

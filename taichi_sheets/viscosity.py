@@ -508,6 +508,12 @@ def _mg_coarsen(dim: ti.template(), offf: ti.i32, resf: ivec3, offc: ti.i32, res
 @ti.kernel
 def _to_mg(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
            mb: ti.types.ndarray()):
+    _to_mg_body(dim, r, offs, resf, mtype, mb)
+
+
+@ti.func
+def _to_mg_body(dim: ti.template(), r: ti.template(), offs, resf, mtype: ti.template(), mb: ti.template()):
+    """The interleaved face vector r to the V-cycles' levels (one hierarchy per component)."""
     for f in range(ncells(dim, resf)):
         for a in ti.static(range(dim)):
             o = offs[a] + f
@@ -517,6 +523,12 @@ def _to_mg(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, resf: ivec3, 
 @ti.kernel
 def _from_mg(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
              r: ti.types.ndarray(), z: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
+    return _from_mg_body(dim, mx, offs, resf, mtype, r, z, part)
+
+
+@ti.func
+def _from_mg_body(dim: ti.template(), mx: ti.template(), offs, resf, mtype: ti.template(), r: ti.template(),
+                  z: ti.template(), part: ti.template()):
     """z ← the V-cycles' result (interleaved again); returns r·z."""
     nf = ncells(dim, resf)
     nb = (nf + BLOCK - 1) // BLOCK

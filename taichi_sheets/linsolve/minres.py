@@ -31,9 +31,10 @@ def _scaled(y: ti.types.ndarray(), v: ti.types.ndarray(), s: ti.f64, n: ti.i32):
 
 
 @ti.kernel
-def _lanczos(y: ti.types.ndarray(), v: ti.types.ndarray(), r1: ti.types.ndarray(), c1: ti.f64, n: ti.i32,
-             part: ti.types.ndarray()) -> ti.f64:
-    """y ← y − c1·r1 (the previous Lanczos vector's share); return v·y."""
+def _lanczos(y: ti.types.ndarray(), v: ti.types.ndarray(), r1: ti.types.ndarray(), r2: ti.types.ndarray(),
+             c1: ti.f64, beta: ti.f64, n: ti.i32, part: ti.types.ndarray()) -> ti.f64:
+    """y ← y − c1·r1 (the previous Lanczos vector's share), α = v·y, y ← y − (α/β)·r2; return α
+    (one launch: a launch costs more than these loops on the CPU, see multigrid's _mg_tail)."""
     nb = (n + BLOCK - 1) // BLOCK
     for blk in range(nb):
         acc = ti.cast(0.0, ti.f64)
@@ -42,23 +43,24 @@ def _lanczos(y: ti.types.ndarray(), v: ti.types.ndarray(), r1: ti.types.ndarray(
             y[c] = yc
             acc += v[c] * yc
         part[blk] = acc
-    return block_total(part, nb)
-
-
-@ti.kernel
-def _axpy(y: ti.types.ndarray(), r2: ti.types.ndarray(), c2: ti.f64, n: ti.i32):
+    alfa = block_total(part, nb)
+    c2 = alfa / beta
     for c in range(n):
         y[c] -= c2 * r2[c]
+    return alfa
 
 
 @ti.kernel
 def _directions(v: ti.types.ndarray(), w1: ti.types.ndarray(), w2: ti.types.ndarray(), w: ti.types.ndarray(),
-                x: ti.types.ndarray(), oldeps: ti.f64, delta: ti.f64, denom: ti.f64, phi: ti.f64, n: ti.i32):
-    """w ← (v − ε·w1 − δ·w2)/γ (the QR factor's new direction), x += φ·w."""
+                x: ti.types.ndarray(), oldeps: ti.f64, delta: ti.f64, denom: ti.f64, phi: ti.f64,
+                y: ti.types.ndarray(), s: ti.f64, n: ti.i32):
+    """w ← (v − ε·w1 − δ·w2)/γ (the QR factor's new direction), x += φ·w; then the next Lanczos
+    vector v ← s·y (the next iteration's first step, in the same launch)."""
     for c in range(n):
         wc = (v[c] - oldeps * w1[c] - delta * w2[c]) * denom
         w[c] = wc
         x[c] += phi * wc
+        v[c] = s * y[c]
 
 
 class MINRES:
@@ -100,11 +102,10 @@ class MINRES:
         w2.fill(0.0)
         oldb, beta, dbar, epsln, phibar, cs, sn = 0.0, beta1, 0.0, 0.0, beta1, -1.0, 0.0
         it = 0
+        _scaled(y, v, 1.0 / beta, n)
         for it in range(1, max_iters + 1):
-            _scaled(y, v, 1.0 / beta, n)
-            apply(v, y)
-            alfa = float(_lanczos(y, v, r1, beta / oldb if it >= 2 else 0.0, n, self.part))
-            _axpy(y, r2, alfa / beta, n)
+            apply(v, y)  # v = y/β: set before the loop, then by _directions
+            alfa = float(_lanczos(y, v, r1, r2, beta / oldb if it >= 2 else 0.0, beta, n, self.part))
             r1, r2, y = r2, y, r1      # r1 ← r2, r2 ← y; y's storage is free
             bb = precond(r2, y)
             if not bb >= 0.0 or not math.isfinite(bb):
@@ -121,7 +122,8 @@ class MINRES:
             phi = cs * phibar
             phibar = sn * phibar
             w1, w2, w = w2, w, w1
-            _directions(v, w1, w2, w, self.x, oldeps, delta, 1.0 / gamma, phi, n)
+            _directions(v, w1, w2, w, self.x, oldeps, delta, 1.0 / gamma, phi, y, 1.0 / beta if beta > 0.0 else 0.0,
+                        n)
             ratio = phibar / beta1
             self.history.append(ratio)
             if ratio <= rtol or phibar <= atol:

@@ -274,37 +274,67 @@ def _level(geo: ti.template(), l):
     return geo[l, 0], ti.Vector([geo[l, 1], geo[l, 2], geo[l, 3]]), geo[l, 4]
 
 
+@ti.func
+def _tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), h, hier: ti.template(), geo: ti.template(),
+          rows: ti.template(), count: ti.template(), mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+          x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, coarse_sweeps):
+    """Hierarchy h's V-cycle from its first serial level (hier: finest level's index, level count,
+    first serial level) down to the coarsest and back, serially."""
+    l0, L, first = hier[h, 0], hier[h, 1], hier[h, 2]
+    for l in range(first, L - 1):
+        of, rf, ro = _level(geo, l0 + l)
+        oc, rc, rc0 = _level(geo, l0 + l + 1)
+        _down(dim, False, False, gs, nu, rows, ro, count[l0 + l], rc0, count[l0 + l + 1], of, rf, oc, rc, mtype,
+              diag, wlo, x, b, r, omega, scale)
+    oz, rz, _ = _level(geo, l0 + L - 1)
+    if L == 1:  # a single level: one Jacobi step
+        _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, 1.0, 1)
+    else:
+        _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, omega, coarse_sweeps)
+    for j in range(L - 1 - first):
+        l = L - 2 - j
+        of, rf, ro = _level(geo, l0 + l)
+        oc, rc, _ = _level(geo, l0 + l + 1)
+        _up(dim, False, False, gs, nu, rows, ro, count[l0 + l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
+
+
 @ti.kernel
 def _mg_tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), many: ti.template(), nh: ti.i32,
              hier: ti.types.ndarray(), geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(),
              mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
              b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32, coarse_sweeps: ti.i32):
-    """Each hierarchy's V-cycle from its first serial level (hier: finest level's index, level count,
-    first serial level) down to the coarsest and back, serial within a hierarchy, the hierarchies
-    side by side (`many`: one thread each), all in one launch: a launch with a dozen ndarrays costs
-    ~0.2 ms of Python on this CPU, more than a small level's sweeps (the honey scene's three velocity
-    V-cycles took 7 of a MINRES iteration's 15 ms as 21 launches)."""
+    """Each hierarchy's serial levels (`_tail`), the hierarchies side by side (`many`: one thread each),
+    all in one launch: a launch with a dozen ndarrays costs ~0.2 ms of Python on this CPU, more than a
+    small level's sweeps (the honey scene's three velocity V-cycles took 7 of a MINRES iteration's
+    15 ms as 21 launches)."""
     if ti.static(many):
         ti.loop_config(block_dim=1)
     else:
         ti.loop_config(serialize=True)
     for h in range(nh):
-        l0, L, first = hier[h, 0], hier[h, 1], hier[h, 2]
-        for l in range(first, L - 1):
-            of, rf, ro = _level(geo, l0 + l)
-            oc, rc, rc0 = _level(geo, l0 + l + 1)
-            _down(dim, False, False, gs, nu, rows, ro, count[l0 + l], rc0, count[l0 + l + 1], of, rf, oc, rc, mtype,
-                  diag, wlo, x, b, r, omega, scale)
-        oz, rz, _ = _level(geo, l0 + L - 1)
-        if L == 1:  # a single level: one Jacobi step
-            _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, 1.0, 1)
+        _tail(dim, gs, nu, h, hier, geo, rows, count, mtype, diag, wlo, x, b, r, omega, scale, coarse_sweeps)
+
+
+@ti.kernel
+def _mg_tail2(dim: ti.template(), gs: ti.template(), nu: ti.template(), nh: ti.i32, hier: ti.types.ndarray(),
+              geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(),
+              mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
+              b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, coarse_sweeps: ti.i32,
+              gs2: ti.template(), nu2: ti.template(), nh2: ti.i32, hier2: ti.types.ndarray(),
+              geo2: ti.types.ndarray(), rows2: ti.types.ndarray(), count2: ti.types.ndarray(),
+              mtype2: ti.types.ndarray(), diag2: ti.types.ndarray(), wlo2: ti.types.ndarray(),
+              x2: ti.types.ndarray(), b2: ti.types.ndarray(), r2: ti.types.ndarray(), omega2: ti.f32,
+              coarse_sweeps2: ti.i32, scale: ti.f32):
+    """`_mg_tail` for two sets of hierarchies on their own arrays (a Stokes preconditioner's velocity
+    components and its pressure) in one launch, one thread per hierarchy: the launch saved, and the
+    threads kept busy (3 velocity hierarchies alone leave one of 2 cores idle half the time)."""
+    ti.loop_config(block_dim=1)
+    for h in range(nh + nh2):
+        if h < nh:
+            _tail(dim, gs, nu, h, hier, geo, rows, count, mtype, diag, wlo, x, b, r, omega, scale, coarse_sweeps)
         else:
-            _coarsest(dim, oz, rz, mtype, diag, wlo, x, b, r, omega, coarse_sweeps)
-        for j in range(L - 1 - first):
-            l = L - 2 - j
-            of, rf, ro = _level(geo, l0 + l)
-            oc, rc, _ = _level(geo, l0 + l + 1)
-            _up(dim, False, False, gs, nu, rows, ro, count[l0 + l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
+            _tail(dim, gs2, nu2, h - nh, hier2, geo2, rows2, count2, mtype2, diag2, wlo2, x2, b2, r2, omega2, scale,
+                  coarse_sweeps2)
 
 
 @ti.kernel
@@ -368,37 +398,53 @@ class ActiveRows:
 
 
 def vcycle(dim: int, arrays, parallel_cells: int, nu: int, omega: float, coarse_sweeps: int, active: ActiveRows,
-           gs: bool = False, flat: bool = False) -> None:
+           gs: bool = False, flat: bool = False, also: tuple | None = None) -> None:
     """mx ← M⁻¹ mb on the finest level of each of `active`'s hierarchies: one symmetric V-cycle (one
     Jacobi step where a hierarchy has a single level). `arrays` = (mtype, diag, wlo, mx, mb, mr); a
     level's loops run in parallel where they visit ≥ `parallel_cells` cells (the finest levels, one
     launch each per hierarchy), the coarser ones serially, every hierarchy's in one launch (_mg_tail);
     `gs`: red-black Gauss–Seidel smoothing (ω unused), else damped Jacobi; `flat`: one thread per
-    cell (GPUs), not per row, every level in parallel."""
+    cell (GPUs), not per row, every level in parallel. `also`: a second, independent V-cycle on its own
+    arrays, given as this function's arguments (arrays, parallel_cells, nu, omega, coarse_sweeps,
+    active, gs), run alongside: its serial levels share this one's _mg_tail launch."""
     scale = 4.0 / 2 ** dim
-    rows, ro, nr = active.rows, active.offs, active.n
+    cycles = [(arrays, parallel_cells, nu, omega, coarse_sweeps, active, gs)] + ([tuple(also)] if also else [])
     firsts = []
-    for s, lv in zip(active.start, active.hierarchies):
-        npar = 0
-        while npar < len(lv) - 1 and (flat or active.cells(s + npar) >= parallel_cells):
-            npar += 1
-        firsts.append(npar)
-        for l in range(s, s + npar):
-            (of, rf), (oc, rc) = active.levels[l], active.levels[l + 1]
-            _mg_down(dim, True, bool(flat), bool(gs), nu, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc, rc,
-                     *arrays, omega, scale)
+    for arr, pcells, nu_, om, _, act, gs_ in cycles:
+        rows, ro, nr = act.rows, act.offs, act.n
+        fs = []
+        for s, lv in zip(act.start, act.hierarchies):
+            npar = 0
+            while npar < len(lv) - 1 and (flat or act.cells(s + npar) >= pcells):
+                npar += 1
+            fs.append(npar)
+            for l in range(s, s + npar):
+                (of, rf), (oc, rc) = act.levels[l], act.levels[l + 1]
+                _mg_down(dim, True, bool(flat), bool(gs_), nu_, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc,
+                         rc, *arr, om, scale)
+        firsts.append(fs)
     if flat:
-        for s, lv, npar in zip(active.start, active.hierarchies, firsts):
-            off, res = lv[-1]
-            _mg_coarsest(dim, off, res, *arrays, omega if len(lv) > 1 else 1.0, coarse_sweeps if len(lv) > 1 else 1)
+        for (arr, _, _, om, csw, act, _), fs in zip(cycles, firsts):
+            for lv in act.hierarchies:
+                off, res = lv[-1]
+                _mg_coarsest(dim, off, res, *arr, om if len(lv) > 1 else 1.0, csw if len(lv) > 1 else 1)
     else:
-        active._serial_from(firsts)
-        _mg_tail(dim, bool(gs), nu, len(firsts) > 1, len(firsts), active.hier, active.geo, rows, active.count,
-                 *arrays, omega, scale, coarse_sweeps)
-    for s, npar in zip(active.start, firsts):
-        for l in range(s + npar - 1, s - 1, -1):
-            (of, rf), (oc, rc) = active.levels[l], active.levels[l + 1]
-            _mg_up(dim, True, bool(flat), bool(gs), nu, rows, ro[l], nr[l], of, rf, oc, rc, *arrays, omega)
+        for (_, _, _, _, _, act, _), fs in zip(cycles, firsts):
+            act._serial_from(fs)
+        if len(cycles) == 1:
+            _mg_tail(dim, bool(gs), nu, len(firsts[0]) > 1, len(firsts[0]), active.hier, active.geo, active.rows,
+                     active.count, *arrays, omega, scale, coarse_sweeps)
+        else:
+            (arr2, _, nu2, om2, csw2, act2, gs2) = cycles[1]
+            _mg_tail2(dim, bool(gs), nu, len(firsts[0]), active.hier, active.geo, active.rows, active.count, *arrays,
+                      omega, coarse_sweeps, bool(gs2), nu2, len(firsts[1]), act2.hier, act2.geo, act2.rows,
+                      act2.count, *arr2, om2, csw2, scale)
+    for (arr, _, nu_, om, _, act, gs_), fs in zip(cycles, firsts):
+        for s, npar in zip(act.start, fs):
+            for l in range(s + npar - 1, s - 1, -1):
+                (of, rf), (oc, rc) = act.levels[l], act.levels[l + 1]
+                _mg_up(dim, True, bool(flat), bool(gs_), nu_, act.rows, act.offs[l], act.n[l], of, rf, oc, rc, *arr,
+                       om)
 
 
 def hierarchy(res, offset: int = 0, max_levels: int = 12, dim: int = 3) -> tuple[list, int]:
