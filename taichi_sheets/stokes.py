@@ -324,12 +324,14 @@ def _pressure_out(dim: ti.template(), y: ti.types.ndarray(), pmask: ti.types.nda
 
 @ti.func
 def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.template(), x: ti.template(), vcm: ti.template(),
-            ve: ti.template(), pmask: ti.template(), res, resf, coef, oe, op, nu, out: ti.template(), lo, es):
+            ve: ti.template(), pmask: ti.template(), res, resf, coef, oe, op, nu, out: ti.template(), lo, es, c0,
+            c1):
     """On t = J u: the strain samples become the stresses K ⊙ L u (the edges in _j's box lo + [0, es));
-    the pressure rows' Gᵀu go to out's q part (negated for the right-hand side; every cell's, so
-    that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q (0 for the rhs)."""
+    the pressure rows' Gᵀu go to out's q part (negated for the right-hand side; 0 where a cell has
+    no unknown, so that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q
+    (0 for the rhs); over the cells c0 ≤ c < c1 (every cell holding an unknown and _j's box)."""
     ne = ti.static(1 if dim == 2 else 3)
-    for c in range(ncells(dim, res)):
+    for c in range(c0, c1):
         for a in ti.static(range(dim)):
             t[c * dim + a] *= coef * 2.0 * ti.cast(vcm[c], ti.f64)  # 0 outside _j's box, but never read there
         g = t[op + c]
@@ -349,10 +351,10 @@ def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.template(), x: ti.temp
 
 @ti.func
 def _primal_u(rhs: ti.template(), x: ti.template(), h: ti.template(), minv: ti.template(), u0: ti.template(),
-              u2: ti.template(), nu, out: ti.template()):
+              u2: ti.template(), i0, i1, out: ti.template()):
     """The velocity rows from h = V⁻¹(Lᵀτ + Gq): A δ + G q = V(δ + h); the rhs −V h − g (h of K L u*,
-    g the known air pressure's force, = V(u* − u**))."""
-    for i in range(nu):
+    g the known air pressure's force, = V(u* − u**)); over i0 ≤ i < i1 (every unknown face)."""
+    for i in range(i0, i1):
         v = ti.cast(0.0, ti.f64)
         if minv[i] > 0.0:
             if ti.static(rhs):
@@ -367,17 +369,19 @@ def _primal(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), t: ti
             u0: ti.types.ndarray(), u2: ti.types.ndarray(), minv: ti.types.ndarray(), vcm: ti.types.ndarray(),
             ve: ti.types.ndarray(), w: ti.types.ndarray(), pmask: ti.types.ndarray(), res: ivec3, resf: ivec3,
             slip: ti.f32, coef: ti.f64, target: ti.f64, oe: ti.i32, op: ti.i32, nu: ti.i32, h: ti.types.ndarray(),
-            out: ti.types.ndarray(), slo: ivec3, cs: ivec3, es: ivec3, flo: ivec3, fs: ivec3):
+            out: ti.types.ndarray(), slo: ivec3, cs: ivec3, es: ivec3, flo: ivec3, fs: ivec3, i0: ti.i32, i1: ti.i32,
+            c0: ti.i32, c1: ti.i32):
     """out ← K x, the saddle point's operator (or, with `rhs`, its right-hand side from u0 = u*), as
     the four passes J, K-scaling, Jᵀ and the velocity rows in one launch (a MINRES iteration's launches
-    cost ~0.5 ms of Python each on the CPU, as much as these loops)."""
+    cost ~0.5 ms of Python each on the CPU, as much as these loops); `out` is written on the spans
+    [i0, i1) (faces) and nu + [c0, c1) (cells) only."""
     if ti.static(rhs):  # J u* for the right-hand side, else J x
         _j_body(dim, True, u0, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
     else:
         _j_body(dim, True, x, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
-    _kscale(dim, rhs, t, x, vcm, ve, pmask, res, resf, coef, oe, op, nu, out, slo, es)
+    _kscale(dim, rhs, t, x, vcm, ve, pmask, res, resf, coef, oe, op, nu, out, slo, es, c0, c1)
     _jt_body(dim, t, minv, w, vcm, ve, pmask, res, resf, slip, oe, op, h, flo, fs)
-    _primal_u(rhs, x, h, minv, u0, u2, nu, out)
+    _primal_u(rhs, x, h, minv, u0, u2, i0, i1, out)
 
 
 @ti.kernel
@@ -465,26 +469,29 @@ def _schur_viscous(dim: ti.template(), minv: ti.types.ndarray(), adiag: ti.types
 
 
 @ti.kernel
-def _to_blocks(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
-               mb: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32, nc: ti.i32, pb: ti.types.ndarray()):
+def _to_blocks(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, mtype: ti.types.ndarray(),
+               mb: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32, pb: ti.types.ndarray(), f0: ti.i32,
+               f1: ti.i32, c0: ti.i32, c1: ti.i32):
     """The preconditioner's right-hand sides: r's velocity part to the velocity V-cycles' levels
-    (viscosity._to_mg), its q part to the pressure V-cycle's."""
-    visc._to_mg_body(dim, r, offs, resf, mtype, mb)
-    for c in range(nc):
+    (viscosity._to_mg), its q part to the pressure V-cycle's, on the faces f0 ≤ f < f1 and cells
+    c0 ≤ c < c1 that hold the unknowns (the V-cycles read b only at their unknowns)."""
+    visc._to_mg_body(dim, r, offs, mtype, mb, f0, f1)
+    for c in range(c0, c1):
         pb[c] = ti.cast(r[nu + c], ti.f32) if pmask[c] == 1 else 0.0
 
 
 @ti.kernel
-def _from_blocks(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
-                 px: ti.types.ndarray(), extra: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32, nc: ti.i32,
-                 r: ti.types.ndarray(), z: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
+def _from_blocks(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, mtype: ti.types.ndarray(),
+                 px: ti.types.ndarray(), extra: ti.types.ndarray(), pmask: ti.types.ndarray(), nu: ti.i32,
+                 r: ti.types.ndarray(), z: ti.types.ndarray(), part: ti.types.ndarray(), f0: ti.i32, f1: ti.i32,
+                 c0: ti.i32, c1: ti.i32) -> ti.f64:
     """z ← the V-cycles' results: the velocity part (viscosity._from_mg), the q part P⁻¹r + the viscous
-    term·r (Cahouet–Chabard); return r·z."""
-    ru = visc._from_mg_body(dim, mx, offs, resf, mtype, r, z, part)
-    nb = (nc + BLOCK - 1) // BLOCK
+    term·r (Cahouet–Chabard), on the unknowns' faces f0 ≤ f < f1 and cells c0 ≤ c < c1; return r·z."""
+    ru = visc._from_mg_body(dim, mx, offs, mtype, r, z, part, f0, f1)
+    nb = (c1 - c0 + BLOCK - 1) // BLOCK
     for blk in range(nb):
         acc = ti.cast(0.0, ti.f64)
-        for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
+        for c in range(c0 + blk * BLOCK, ti.min(c1, c0 + (blk + 1) * BLOCK)):
             zz = ti.cast(0.0, ti.f64)
             if pmask[c] == 1:
                 zz = ti.cast(px[c], ti.f64) + ti.cast(extra[c], ti.f64) * r[nu + c]
@@ -621,10 +628,15 @@ class StokesSolver:
         flo, _, fs, slo, cs, es = v._loop_boxes(g.res3, self.minv)
         t.fill(0.0)
 
-        def operator(x, out, rhs=False):
+        spans = self._spans(flo, fs, slo, cs)
+        (i0, i1), (p0, p1) = spans
+        fc = (i0 // dim, (i1 + dim - 1) // dim, p0 - nu, p1 - nu)  # the same spans as faces and cells
+
+        def operator(x, out, rhs=False):  # the right-hand side everywhere (MINRES's b must be 0 off the spans)
+            lim = (0, nu, 0, g.nc) if rhs else (i0, i1, p0 - nu, p1 - nu)
             _primal(dim, rhs, x, t, self.ustar0, v.ustar, self.minv, v.vcm, v.ve, g.w, self.pmask, g.res3, v.resf,
                     slip, coef, target * g.dx if rhs else 0.0, self.oe, self.op, nu, self.h, out, slo, cs, es, flo,
-                    fs)
+                    fs, *lim)
 
         operator(mr.x, mr.b, rhs=True)
         # the preconditioner's hierarchies: velocity (viscosity.py's, on A's masses), pressure (the projection's)
@@ -643,11 +655,11 @@ class StokesSolver:
         nc = g.nc
 
         def precond(r, z):  # the velocity and pressure V-cycles side by side, their coarse levels in one launch
-            _to_blocks(dim, r, v.mg_offs, v.resf, v.mg_mtype, v.mg_b, self.pmask, nu, nc, pr.mb)
+            _to_blocks(dim, r, v.mg_offs, v.mg_mtype, v.mg_b, self.pmask, nu, pr.mb, *fc)
             vcycle(dim, varrays, visc.MG_PARALLEL_CELLS, 2, 0.67, 30, v.mg_rows, gs=True, flat=v.atomic,
                    also=pr.cycle())
-            return float(_from_blocks(dim, v.mg_x, v.mg_offs, v.resf, v.mg_mtype, pr.mx, self.sextra, self.pmask, nu,
-                                      nc, r, z, mr.part))
+            return float(_from_blocks(dim, v.mg_x, v.mg_offs, v.mg_mtype, pr.mx, self.sextra, self.pmask, nu, r, z,
+                                      mr.part, *fc))
 
         # √(rᵀM⁻¹r) is about the error's energy norm, √(Σ V_f e_f² + ...): stop at an RMS velocity error
         # of tol·max|u| over the unknown faces
@@ -656,13 +668,31 @@ class StokesSolver:
         if v.params.warm_start and self._prev_dt > 0.0:
             _guess(self._prev, self.minv, self.pmask, dt / self._prev_dt, nu, nc, self._x0)
             x0 = self._x0
-        iters, _ = mr.solve(operator, precond, 0.0, v.params.max_iters, x0=x0, atol=atol)
+        iters, _ = mr.solve(operator, precond, 0.0, v.params.max_iters, x0=x0, atol=atol, spans=spans)
         if v.params.warm_start:
             self._prev.copy_from(mr.x)
             self._prev_dt = dt
         res = mr.norm / math.sqrt(max(nf, 1))
         _neg_velocity(mr.x, nu, self.h)
         return iters, res, mr.norm <= atol, mr.x, nu
+
+
+    def _spans(self, flo, fs, slo, cs) -> tuple:
+        """MINRES's index spans of the unknowns: the velocities' (faces f·dim + a, f in the unknown faces'
+        box) and the pressures' (nu + c, c in the cells beside those faces: _faces gives a cell a
+        pressure unknown only where one of its faces is an unknown); the flat order runs z slowest."""
+        dim, nu = self.dim, self.nu
+        if any(int(fs[a]) <= 0 for a in range(dim)):
+            return (0, 0), (nu, nu)
+
+        def lin(I, res):
+            return int(I[0]) + int(res[0]) * (int(I[1]) + int(res[1]) * int(I[2]))
+
+        rf, rc = self.visc.resf, self.grid.res3
+        fhi = [int(flo[a]) + int(fs[a]) - 1 for a in range(3)]
+        chi = [int(slo[a]) + max(int(cs[a]), 1) - 1 for a in range(3)]
+        return ((dim * lin(flo, rf), dim * (lin(fhi, rf) + 1)),
+                (nu + lin(slo, rc), nu + lin(chi, rc) + 1))
 
 
 def beside_the_dual(sim, rows: list) -> None:

@@ -508,13 +508,13 @@ def _mg_coarsen(dim: ti.template(), offf: ti.i32, resf: ivec3, offc: ti.i32, res
 @ti.kernel
 def _to_mg(dim: ti.template(), r: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
            mb: ti.types.ndarray()):
-    _to_mg_body(dim, r, offs, resf, mtype, mb)
+    _to_mg_body(dim, r, offs, mtype, mb, 0, ncells(dim, resf))
 
 
 @ti.func
-def _to_mg_body(dim: ti.template(), r: ti.template(), offs, resf, mtype: ti.template(), mb: ti.template()):
-    """The interleaved face vector r to the V-cycles' levels (one hierarchy per component)."""
-    for f in range(ncells(dim, resf)):
+def _to_mg_body(dim: ti.template(), r: ti.template(), offs, mtype: ti.template(), mb: ti.template(), f0, f1):
+    """The interleaved face vector r to the V-cycles' levels (one hierarchy per component), faces f0 ≤ f < f1."""
+    for f in range(f0, f1):
         for a in ti.static(range(dim)):
             o = offs[a] + f
             mb[o] = ti.cast(r[f * dim + a], ti.f32) if mtype[o] == 1 else 0.0
@@ -523,18 +523,17 @@ def _to_mg_body(dim: ti.template(), r: ti.template(), offs, resf, mtype: ti.temp
 @ti.kernel
 def _from_mg(dim: ti.template(), mx: ti.types.ndarray(), offs: ivec3, resf: ivec3, mtype: ti.types.ndarray(),
              r: ti.types.ndarray(), z: ti.types.ndarray(), part: ti.types.ndarray()) -> ti.f64:
-    return _from_mg_body(dim, mx, offs, resf, mtype, r, z, part)
+    return _from_mg_body(dim, mx, offs, mtype, r, z, part, 0, ncells(dim, resf))
 
 
 @ti.func
-def _from_mg_body(dim: ti.template(), mx: ti.template(), offs, resf, mtype: ti.template(), r: ti.template(),
-                  z: ti.template(), part: ti.template()):
-    """z ← the V-cycles' result (interleaved again); returns r·z."""
-    nf = ncells(dim, resf)
-    nb = (nf + BLOCK - 1) // BLOCK
+def _from_mg_body(dim: ti.template(), mx: ti.template(), offs, mtype: ti.template(), r: ti.template(),
+                  z: ti.template(), part: ti.template(), f0, f1):
+    """z ← the V-cycles' result (interleaved again) on the faces f0 ≤ f < f1; returns r·z there."""
+    nb = (f1 - f0 + BLOCK - 1) // BLOCK
     for blk in range(nb):
         acc = ti.cast(0.0, ti.f64)
-        for f in range(blk * BLOCK, ti.min(nf, (blk + 1) * BLOCK)):
+        for f in range(f0 + blk * BLOCK, ti.min(f1, f0 + (blk + 1) * BLOCK)):
             for a in ti.static(range(dim)):
                 o = offs[a] + f
                 zz = ti.cast(0.0, ti.f64)

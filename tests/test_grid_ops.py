@@ -220,3 +220,33 @@ def test_minres_solves_a_saddle_point_system_that_cg_cannot():
         As.from_numpy(np.full(nu + nq, np.nan))
     solver.solve(broken, precond, 1e-12, 500)
     assert np.isnan(solver.norm)
+
+    # the same system with its unknowns at two spans of a longer vector (the Stokes solve's velocity and
+    # pressure boxes): the solve visits only those; its work vectors start as NaN and the operator and
+    # preconditioner leave the other indices alone, so reading one anywhere would show
+    pad = 30
+    idx = np.r_[7:7 + nu, nu + 20:nu + 20 + nq]
+    big = MINRES(nu + nq + pad)
+    for vec in big._v:
+        vec.from_numpy(np.full(big.n, np.nan))
+    bb = np.zeros(big.n)
+    bb[idx] = b
+    big.b.from_numpy(bb)
+
+    def apply_big(s, As):
+        out = As.to_numpy()
+        out[idx] = K @ s.to_numpy()[idx]
+        As.from_numpy(out)
+
+    def precond_big(r, z):
+        rr, out = r.to_numpy()[idx], z.to_numpy()
+        out[idx] = m * rr
+        z.from_numpy(out)
+        return float(rr @ (m * rr))
+
+    it2, _ = big.solve(apply_big, precond_big, 1e-12, 500, spans=((7, 7 + nu), (nu + 20, nu + 20 + nq)))
+    xb = big.x.to_numpy()
+    assert it2 == iters and np.abs(xb[idx] - exact).max() <= 1e-8 * np.abs(exact).max()
+    assert not np.isnan(xb).any() and not xb[np.setdiff1d(np.arange(big.n), idx)].any()
+    with pytest.raises(ValueError, match="spans"):
+        big.solve(apply_big, precond_big, 1e-12, 5, spans=((7, 7 + nu), (5, 9)))

@@ -17,35 +17,47 @@ from ..funcs import block_total
 from .cg import BLOCK
 
 
+@ti.func
+def _at(k, a0, na, b0):
+    """The k-th index of the two spans [a0, a0 + na) and [b0, …) the vectors' unknowns lie in."""
+    return ti.select(k < na, a0 + k, b0 + k - na)
+
+
 @ti.kernel
-def _residual0(b: ti.types.ndarray(), Ax: ti.types.ndarray(), r: ti.types.ndarray(), n: ti.i32):
+def _residual0(b: ti.types.ndarray(), Ax: ti.types.ndarray(), r: ti.types.ndarray(), a0: ti.i32, na: ti.i32,
+               b0: ti.i32, m: ti.i32):
     """r ← b − A x0."""
-    for c in range(n):
+    for k in range(m):
+        c = _at(k, a0, na, b0)
         r[c] = b[c] - Ax[c]
 
 
 @ti.kernel
-def _scaled(y: ti.types.ndarray(), v: ti.types.ndarray(), s: ti.f64, n: ti.i32):
-    for c in range(n):
+def _scaled(y: ti.types.ndarray(), v: ti.types.ndarray(), s: ti.f64, a0: ti.i32, na: ti.i32, b0: ti.i32, m: ti.i32):
+    for k in range(m):
+        c = _at(k, a0, na, b0)
         v[c] = s * y[c]
 
 
 @ti.kernel
 def _lanczos(y: ti.types.ndarray(), v: ti.types.ndarray(), r1: ti.types.ndarray(), r2: ti.types.ndarray(),
-             c1: ti.f64, beta: ti.f64, n: ti.i32, part: ti.types.ndarray()) -> ti.f64:
+             c1: ti.f64, beta: ti.f64, a0: ti.i32, na: ti.i32, b0: ti.i32, m: ti.i32,
+             part: ti.types.ndarray()) -> ti.f64:
     """y ← y − c1·r1 (the previous Lanczos vector's share), α = v·y, y ← y − (α/β)·r2; return α
     (one launch: a launch costs more than these loops on the CPU, see multigrid's _mg_tail)."""
-    nb = (n + BLOCK - 1) // BLOCK
+    nb = (m + BLOCK - 1) // BLOCK
     for blk in range(nb):
         acc = ti.cast(0.0, ti.f64)
-        for c in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+        for k in range(blk * BLOCK, ti.min(m, (blk + 1) * BLOCK)):
+            c = _at(k, a0, na, b0)
             yc = y[c] - c1 * r1[c]
             y[c] = yc
             acc += v[c] * yc
         part[blk] = acc
     alfa = block_total(part, nb)
     c2 = alfa / beta
-    for c in range(n):
+    for k in range(m):
+        c = _at(k, a0, na, b0)
         y[c] -= c2 * r2[c]
     return alfa
 
@@ -53,10 +65,11 @@ def _lanczos(y: ti.types.ndarray(), v: ti.types.ndarray(), r1: ti.types.ndarray(
 @ti.kernel
 def _directions(v: ti.types.ndarray(), w1: ti.types.ndarray(), w2: ti.types.ndarray(), w: ti.types.ndarray(),
                 x: ti.types.ndarray(), oldeps: ti.f64, delta: ti.f64, denom: ti.f64, phi: ti.f64,
-                y: ti.types.ndarray(), s: ti.f64, n: ti.i32):
+                y: ti.types.ndarray(), s: ti.f64, a0: ti.i32, na: ti.i32, b0: ti.i32, m: ti.i32):
     """w ← (v − ε·w1 − δ·w2)/γ (the QR factor's new direction), x += φ·w; then the next Lanczos
     vector v ← s·y (the next iteration's first step, in the same launch)."""
-    for c in range(n):
+    for k in range(m):
+        c = _at(k, a0, na, b0)
         wc = (v[c] - oldeps * w1[c] - delta * w2[c]) * denom
         w[c] = wc
         x[c] += phi * wc
@@ -75,20 +88,32 @@ class MINRES:
         self._v = [ti.ndarray(ti.f64, self.n) for _ in range(7)]  # r1, r2, y, v, w, w1, w2
         self.part = ti.ndarray(ti.f64, self.n // BLOCK + 2)
 
-    def solve(self, apply, precond, rtol: float, max_iters: int, x0=None, atol: float = 0.0):
+    def solve(self, apply, precond, rtol: float, max_iters: int, x0=None, atol: float = 0.0, spans=None):
         """Solve A x = b from x = 0 (or the guess `x0`); stop when the preconditioned residual norm
         √(rᵀM⁻¹r), which MINRES tracks for free (`norm` after the solve), falls below rtol × its
-        start or below atol. Return (iterations, the estimate's ratio to its start)."""
+        start or below atol. Return (iterations, the estimate's ratio to its start).
+
+        `spans` = ((a0, a1), (b0, b1)): every unknown's index lies in [a0, a1) or [b0, b1) (a0 ≤ a1 ≤ b0
+        ≤ b1); the vector updates and sums visit only those (a honey rope's unknowns fill ~half the
+        grid's index range). Then b and x0 must be 0 at the other indices, and `apply` and `precond`
+        must read only the unknowns and write 0 there or nothing (the solve zeroes its work vectors)."""
         n = self.n
         self.history = []  # the estimate's ratio per iteration (diagnostics)
         r1, r2, y, v, w, w1, w2 = self._v
+        (a0, a1), (b0, b1) = spans if spans is not None else ((0, n), (n, n))
+        if not 0 <= a0 <= a1 <= b0 <= b1 <= n:
+            raise ValueError(f"MINRES spans {spans} are not ordered inside [0, {n}]")
+        sp = (a0, a1 - a0, b0, (a1 - a0) + (b1 - b0))
+        if spans is not None:
+            for vec in (y, v, w1):  # the others are copied from b or x0 or filled below
+                vec.fill(0.0)
         if x0 is None:
             self.x.fill(0.0)
             r1.copy_from(self.b)
         else:
             self.x.copy_from(x0)
             apply(self.x, y)
-            _residual0(self.b, y, r1, n)
+            _residual0(self.b, y, r1, *sp)
         beta1 = precond(r1, y)
         if not beta1 > 0.0 or not math.isfinite(beta1):
             self.norm = 0.0 if beta1 == 0.0 else float("nan")
@@ -102,10 +127,10 @@ class MINRES:
         w2.fill(0.0)
         oldb, beta, dbar, epsln, phibar, cs, sn = 0.0, beta1, 0.0, 0.0, beta1, -1.0, 0.0
         it = 0
-        _scaled(y, v, 1.0 / beta, n)
+        _scaled(y, v, 1.0 / beta, *sp)
         for it in range(1, max_iters + 1):
             apply(v, y)  # v = y/β: set before the loop, then by _directions
-            alfa = float(_lanczos(y, v, r1, r2, beta / oldb if it >= 2 else 0.0, beta, n, self.part))
+            alfa = float(_lanczos(y, v, r1, r2, beta / oldb if it >= 2 else 0.0, beta, *sp, self.part))
             r1, r2, y = r2, y, r1      # r1 ← r2, r2 ← y; y's storage is free
             bb = precond(r2, y)
             if not bb >= 0.0 or not math.isfinite(bb):
@@ -123,7 +148,7 @@ class MINRES:
             phibar = sn * phibar
             w1, w2, w = w2, w, w1
             _directions(v, w1, w2, w, self.x, oldeps, delta, 1.0 / gamma, phi, y, 1.0 / beta if beta > 0.0 else 0.0,
-                        n)
+                        *sp)
             ratio = phibar / beta1
             self.history.append(ratio)
             if ratio <= rtol or phibar <= atol:
