@@ -117,8 +117,8 @@ def test_particle_density_reads_one_inside_and_half_at_a_flat_surface(dim):
 
 def test_side_by_side_vcycles_give_what_each_gives_alone():
     """The coupled (Stokes) solve's preconditioner runs the three velocity hierarchies' serial levels in
-    one launch, one thread each (multigrid._mg_tail); each component's M⁻¹b is the one its hierarchy
-    gives alone, bit for bit."""
+    one launch, one thread each (multigrid._mg_tail; with the pressure's beside them, _mg_tail2); each
+    component's M⁻¹b is the one its hierarchy gives alone, bit for bit."""
     from taichi_sheets.config import apply_overrides
     from taichi_sheets.linsolve.multigrid import ActiveRows, vcycle
     scene = load_scene("honey", 3)
@@ -142,6 +142,14 @@ def test_side_by_side_vcycles_give_what_each_gives_alone():
         alone = M(ActiveRows(lv))
         assert np.abs(alone[lo:hi]).max() > 0
         assert np.array_equal(alone[lo:hi], together[lo:hi])
+    # two sets of hierarchies in one launch (multigrid._mg_tail2, a Stokes solve's velocity beside its
+    # pressure): here u, v as one set and w as the other, on the same arrays (disjoint levels)
+    first, second = ActiveRows(*v.mg_levels[:2]), ActiveRows(v.mg_levels[2])
+    first.build(v.mg_mtype, v.mg_x, v.mg_r)
+    second.build(v.mg_mtype, v.mg_x, v.mg_r)
+    v.mg_b.from_numpy(b)
+    vcycle(3, arrays, 60_000, 2, 0.67, 30, first, gs=True, also=(arrays, 60_000, 2, 0.67, 30, second, True))
+    assert np.array_equal(v.mg_x.to_numpy(), together)
 
 
 @pytest.mark.parametrize("smoother", ["gauss-seidel", "jacobi"])

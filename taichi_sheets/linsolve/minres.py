@@ -17,63 +17,83 @@ from ..funcs import block_total
 from .cg import BLOCK
 
 
-@ti.func
-def _at(k, a0, na, b0):
-    """The k-th index of the two spans [a0, a0 + na) and [b0, …) the vectors' unknowns lie in."""
-    return ti.select(k < na, a0 + k, b0 + k - na)
-
-
+# Each vector pass is two plain loops, one per span [a0, a1) and [b0, b1): an index mapped from one
+# counter (a select per entry) ran the memory-bound passes ~1.7× slower. Sums are blocked per span.
 @ti.kernel
-def _residual0(b: ti.types.ndarray(), Ax: ti.types.ndarray(), r: ti.types.ndarray(), a0: ti.i32, na: ti.i32,
-               b0: ti.i32, m: ti.i32):
+def _residual0(b: ti.types.ndarray(), Ax: ti.types.ndarray(), r: ti.types.ndarray(), a0: ti.i32, a1: ti.i32,
+               b0: ti.i32, b1: ti.i32):
     """r ← b − A x0."""
-    for k in range(m):
-        c = _at(k, a0, na, b0)
+    for c in range(a0, a1):
+        r[c] = b[c] - Ax[c]
+    for c in range(b0, b1):
         r[c] = b[c] - Ax[c]
 
 
 @ti.kernel
-def _scaled(y: ti.types.ndarray(), v: ti.types.ndarray(), s: ti.f64, a0: ti.i32, na: ti.i32, b0: ti.i32, m: ti.i32):
-    for k in range(m):
-        c = _at(k, a0, na, b0)
+def _scaled(y: ti.types.ndarray(), v: ti.types.ndarray(), s: ti.f64, a0: ti.i32, a1: ti.i32, b0: ti.i32, b1: ti.i32):
+    for c in range(a0, a1):
         v[c] = s * y[c]
+    for c in range(b0, b1):
+        v[c] = s * y[c]
+
+
+@ti.func
+def _block(blk, na, a0, a1, b0, b1):
+    """Block blk's index range: the first na blocks tile [a0, a1), the rest [b0, b1)."""
+    lo, hi = 0, 0
+    if blk < na:
+        lo = a0 + blk * BLOCK
+        hi = ti.min(a1, lo + BLOCK)
+    else:
+        lo = b0 + (blk - na) * BLOCK
+        hi = ti.min(b1, lo + BLOCK)
+    return lo, hi
 
 
 @ti.kernel
 def _lanczos(y: ti.types.ndarray(), v: ti.types.ndarray(), r1: ti.types.ndarray(), r2: ti.types.ndarray(),
-             c1: ti.f64, beta: ti.f64, a0: ti.i32, na: ti.i32, b0: ti.i32, m: ti.i32,
+             c1: ti.f64, beta: ti.f64, a0: ti.i32, a1: ti.i32, b0: ti.i32, b1: ti.i32,
              part: ti.types.ndarray()) -> ti.f64:
     """y ← y − c1·r1 (the previous Lanczos vector's share), α = v·y, y ← y − (α/β)·r2; return α
     (one launch: a launch costs more than these loops on the CPU, see multigrid's _mg_tail)."""
-    nb = (m + BLOCK - 1) // BLOCK
+    na = (a1 - a0 + BLOCK - 1) // BLOCK
+    nb = na + (b1 - b0 + BLOCK - 1) // BLOCK
     for blk in range(nb):
+        lo, hi = _block(blk, na, a0, a1, b0, b1)
         acc = ti.cast(0.0, ti.f64)
-        for k in range(blk * BLOCK, ti.min(m, (blk + 1) * BLOCK)):
-            c = _at(k, a0, na, b0)
+        for c in range(lo, hi):
             yc = y[c] - c1 * r1[c]
             y[c] = yc
             acc += v[c] * yc
         part[blk] = acc
     alfa = block_total(part, nb)
     c2 = alfa / beta
-    for k in range(m):
-        c = _at(k, a0, na, b0)
+    for c in range(a0, a1):
+        y[c] -= c2 * r2[c]
+    for c in range(b0, b1):
         y[c] -= c2 * r2[c]
     return alfa
+
+
+@ti.func
+def _direction_at(v: ti.template(), w1: ti.template(), w2: ti.template(), w: ti.template(), x: ti.template(),
+                  oldeps, delta, denom, phi, y: ti.template(), s, c):
+    wc = (v[c] - oldeps * w1[c] - delta * w2[c]) * denom
+    w[c] = wc
+    x[c] += phi * wc
+    v[c] = s * y[c]
 
 
 @ti.kernel
 def _directions(v: ti.types.ndarray(), w1: ti.types.ndarray(), w2: ti.types.ndarray(), w: ti.types.ndarray(),
                 x: ti.types.ndarray(), oldeps: ti.f64, delta: ti.f64, denom: ti.f64, phi: ti.f64,
-                y: ti.types.ndarray(), s: ti.f64, a0: ti.i32, na: ti.i32, b0: ti.i32, m: ti.i32):
+                y: ti.types.ndarray(), s: ti.f64, a0: ti.i32, a1: ti.i32, b0: ti.i32, b1: ti.i32):
     """w ← (v − ε·w1 − δ·w2)/γ (the QR factor's new direction), x += φ·w; then the next Lanczos
     vector v ← s·y (the next iteration's first step, in the same launch)."""
-    for k in range(m):
-        c = _at(k, a0, na, b0)
-        wc = (v[c] - oldeps * w1[c] - delta * w2[c]) * denom
-        w[c] = wc
-        x[c] += phi * wc
-        v[c] = s * y[c]
+    for c in range(a0, a1):
+        _direction_at(v, w1, w2, w, x, oldeps, delta, denom, phi, y, s, c)
+    for c in range(b0, b1):
+        _direction_at(v, w1, w2, w, x, oldeps, delta, denom, phi, y, s, c)
 
 
 class MINRES:
@@ -86,7 +106,7 @@ class MINRES:
         self.n = int(n)
         self.b, self.x = ti.ndarray(ti.f64, self.n), ti.ndarray(ti.f64, self.n)
         self._v = [ti.ndarray(ti.f64, self.n) for _ in range(7)]  # r1, r2, y, v, w, w1, w2
-        self.part = ti.ndarray(ti.f64, self.n // BLOCK + 2)
+        self.part = ti.ndarray(ti.f64, self.n // BLOCK + 3)  # two spans' partial blocks
 
     def solve(self, apply, precond, rtol: float, max_iters: int, x0=None, atol: float = 0.0, spans=None):
         """Solve A x = b from x = 0 (or the guess `x0`); stop when the preconditioned residual norm
@@ -103,7 +123,7 @@ class MINRES:
         (a0, a1), (b0, b1) = spans if spans is not None else ((0, n), (n, n))
         if not 0 <= a0 <= a1 <= b0 <= b1 <= n:
             raise ValueError(f"MINRES spans {spans} are not ordered inside [0, {n}]")
-        sp = (a0, a1 - a0, b0, (a1 - a0) + (b1 - b0))
+        sp = (a0, a1, b0, b1)
         if spans is not None:
             for vec in (y, v, w1):  # the others are copied from b or x0 or filled below
                 vec.fill(0.0)

@@ -11,7 +11,8 @@ once, not per level. The caller builds each level's types and stencil.
 
 The loops run over x-rows (parallel over rows, serial along x): a cell's coordinates then come from
 its row, not from integer divisions of its flat index (those divisions were most of a pass's cost),
-and only the rows that hold unknowns are visited (`ActiveRows`). A launch costs ~0.1–0.2 ms of
+and only the rows that hold unknowns are visited (`ActiveRows`), each from its first to its last
+unknown (a honey rope crosses an x-row in ~5 of its 43 cells). A launch costs ~0.1–0.2 ms of
 Python on the CPU, so the levels too small to be worth parallel loops run in one serial launch
 (`_mg_tail`), with several independent hierarchies (the velocity components) side by side in it.
 """
@@ -137,7 +138,8 @@ def _prolong_at(dim: ti.template(), off, res, offc, resc, mtype: ti.template(), 
 
 
 @ti.func
-def _pass(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.template(), roff, nrow, res,
+def _pass(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.template(), ext: ti.template(),
+          roff, nrow, res,
           kind: ti.template(), off, offc, resc, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
           x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, opt: ti.template(),
           from_zero: ti.template()):
@@ -155,7 +157,7 @@ def _pass(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.
         for k in range(nrow):
             row = rows[roff + k]
             I = row_cell(dim, res, row)
-            for i in range(res[0]):
+            for i in range(ext[roff + k, 0], ext[roff + k, 1]):  # the row's first to last unknown
                 I[0] = i
                 _body(dim, kind, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega, scale, opt, from_zero,
                       row, I)
@@ -181,7 +183,8 @@ def _body(dim: ti.template(), kind: ti.template(), off, res, offc, resc, mtype: 
 
 
 @ti.func
-def _smooth(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.template(), roff, nrow,
+def _smooth(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: ti.template(), ext: ti.template(),
+            roff, nrow,
             gs: ti.template(), nu: ti.template(), off, res, mtype: ti.template(), diag: ti.template(),
             wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega, from_zero: ti.template(),
             reverse: ti.template()):
@@ -189,38 +192,40 @@ def _smooth(dim: ti.template(), par: ti.template(), flat: ti.template(), rows: t
     the adjoint, so that pre- and post-smoothing together keep the V-cycle symmetric)."""
     for k in ti.static(range(nu)):
         if ti.static(gs):
-            _pass(dim, par, flat, rows, roff, nrow, res, 2, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
+            _pass(dim, par, flat, rows, ext, roff, nrow, res, 2, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
                   ti.static(1 if reverse else 0), ti.static(from_zero and k == 0))
-            _pass(dim, par, flat, rows, roff, nrow, res, 2, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
+            _pass(dim, par, flat, rows, ext, roff, nrow, res, 2, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
                   ti.static(0 if reverse else 1), False)
         else:
             if ti.static(not (from_zero and k == 0)):
-                _pass(dim, par, flat, rows, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
+                _pass(dim, par, flat, rows, ext, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0,
                       0, False)
-            _pass(dim, par, flat, rows, roff, nrow, res, 1, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0,
+            _pass(dim, par, flat, rows, ext, roff, nrow, res, 1, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0,
                   ti.static(from_zero and k == 0))
 
 
 @ti.func
 def _down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
-          rows: ti.template(), roff, nrow, roffc, nrowc, off, res, offc, resc, mtype: ti.template(),
+          rows: ti.template(), ext: ti.template(), roff, nrow, roffc, nrowc, off, res, offc, resc,
+          mtype: ti.template(),
           diag: ti.template(), wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega,
           scale):
     """Pre-smooth ν sweeps from x = 0, then restrict the residual to the coarse level's b."""
-    _smooth(dim, par, flat, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, True, False)
-    _pass(dim, par, flat, rows, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
+    _smooth(dim, par, flat, rows, ext, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, True, False)
+    _pass(dim, par, flat, rows, ext, roff, nrow, res, 0, off, 0, res, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
     # the restriction loops over the coarse level's rows (its body's `off`/`res` are the coarse ones)
-    _pass(dim, par, flat, rows, roffc, nrowc, resc, 3, offc, off, res, mtype, diag, wlo, x, b, r, omega, scale, 0,
+    _pass(dim, par, flat, rows, ext, roffc, nrowc, resc, 3, offc, off, res, mtype, diag, wlo, x, b, r, omega, scale, 0,
           False)
 
 
 @ti.func
 def _up(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
-        rows: ti.template(), roff, nrow, off, res, offc, resc, mtype: ti.template(), diag: ti.template(),
+        rows: ti.template(), ext: ti.template(), roff, nrow, off, res, offc, resc, mtype: ti.template(),
+        diag: ti.template(),
         wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega):
     """Add the trilinearly prolonged coarse correction, then post-smooth ν sweeps."""
-    _pass(dim, par, flat, rows, roff, nrow, res, 4, off, offc, resc, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
-    _smooth(dim, par, flat, rows, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, False, True)
+    _pass(dim, par, flat, rows, ext, roff, nrow, res, 4, off, offc, resc, mtype, diag, wlo, x, b, r, omega, 0.0, 0, False)
+    _smooth(dim, par, flat, rows, ext, roff, nrow, gs, nu, off, res, mtype, diag, wlo, x, b, r, omega, False, True)
 
 
 @ti.func
@@ -246,20 +251,22 @@ def _coarsest(dim: ti.template(), off, res, mtype: ti.template(), diag: ti.templ
 
 @ti.kernel
 def _mg_down(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
-             rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, roffc: ti.i32, nrowc: ti.i32, off: ti.i32,
+             rows: ti.types.ndarray(), ext: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, roffc: ti.i32,
+             nrowc: ti.i32, off: ti.i32,
              res: ivec3, offc: ti.i32, resc: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
              wlo: ti.types.ndarray(), x: ti.types.ndarray(), b: ti.types.ndarray(), r: ti.types.ndarray(),
              omega: ti.f32, scale: ti.f32):
-    _down(dim, par, flat, gs, nu, rows, roff, nrow, roffc, nrowc, off, res, offc, resc, mtype, diag, wlo, x, b, r,
+    _down(dim, par, flat, gs, nu, rows, ext, roff, nrow, roffc, nrowc, off, res, offc, resc, mtype, diag, wlo, x, b, r,
           omega, scale)
 
 
 @ti.kernel
 def _mg_up(dim: ti.template(), par: ti.template(), flat: ti.template(), gs: ti.template(), nu: ti.template(),
-           rows: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3, offc: ti.i32, resc: ivec3,
+           rows: ti.types.ndarray(), ext: ti.types.ndarray(), roff: ti.i32, nrow: ti.i32, off: ti.i32, res: ivec3,
+           offc: ti.i32, resc: ivec3,
            mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
            b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32):
-    _up(dim, par, flat, gs, nu, rows, roff, nrow, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega)
+    _up(dim, par, flat, gs, nu, rows, ext, roff, nrow, off, res, offc, resc, mtype, diag, wlo, x, b, r, omega)
 
 
 @ti.kernel
@@ -276,7 +283,8 @@ def _level(geo: ti.template(), l):
 
 @ti.func
 def _tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), h, hier: ti.template(), geo: ti.template(),
-          rows: ti.template(), count: ti.template(), mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+          rows: ti.template(), ext: ti.template(), count: ti.template(), mtype: ti.template(), diag: ti.template(),
+          wlo: ti.template(),
           x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, coarse_sweeps):
     """Hierarchy h's V-cycle from its first serial level (hier: finest level's index, level count,
     first serial level) down to the coarsest and back, serially."""
@@ -284,7 +292,7 @@ def _tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), h, hier: ti.
     for l in range(first, L - 1):
         of, rf, ro = _level(geo, l0 + l)
         oc, rc, rc0 = _level(geo, l0 + l + 1)
-        _down(dim, False, False, gs, nu, rows, ro, count[l0 + l], rc0, count[l0 + l + 1], of, rf, oc, rc, mtype,
+        _down(dim, False, False, gs, nu, rows, ext, ro, count[l0 + l], rc0, count[l0 + l + 1], of, rf, oc, rc, mtype,
               diag, wlo, x, b, r, omega, scale)
     oz, rz, _ = _level(geo, l0 + L - 1)
     if L == 1:  # a single level: one Jacobi step
@@ -295,12 +303,13 @@ def _tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), h, hier: ti.
         l = L - 2 - j
         of, rf, ro = _level(geo, l0 + l)
         oc, rc, _ = _level(geo, l0 + l + 1)
-        _up(dim, False, False, gs, nu, rows, ro, count[l0 + l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
+        _up(dim, False, False, gs, nu, rows, ext, ro, count[l0 + l], of, rf, oc, rc, mtype, diag, wlo, x, b, r, omega)
 
 
 @ti.kernel
 def _mg_tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), many: ti.template(), nh: ti.i32,
-             hier: ti.types.ndarray(), geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(),
+             hier: ti.types.ndarray(), geo: ti.types.ndarray(), rows: ti.types.ndarray(), ext: ti.types.ndarray(),
+             count: ti.types.ndarray(),
              mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
              b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, scale: ti.f32, coarse_sweeps: ti.i32):
     """Each hierarchy's serial levels (`_tail`), the hierarchies side by side (`many`: one thread each),
@@ -312,16 +321,16 @@ def _mg_tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), many: ti.
     else:
         ti.loop_config(serialize=True)
     for h in range(nh):
-        _tail(dim, gs, nu, h, hier, geo, rows, count, mtype, diag, wlo, x, b, r, omega, scale, coarse_sweeps)
+        _tail(dim, gs, nu, h, hier, geo, rows, ext, count, mtype, diag, wlo, x, b, r, omega, scale, coarse_sweeps)
 
 
 @ti.kernel
 def _mg_tail2(dim: ti.template(), gs: ti.template(), nu: ti.template(), nh: ti.i32, hier: ti.types.ndarray(),
-              geo: ti.types.ndarray(), rows: ti.types.ndarray(), count: ti.types.ndarray(),
+              geo: ti.types.ndarray(), rows: ti.types.ndarray(), ext: ti.types.ndarray(), count: ti.types.ndarray(),
               mtype: ti.types.ndarray(), diag: ti.types.ndarray(), wlo: ti.types.ndarray(), x: ti.types.ndarray(),
               b: ti.types.ndarray(), r: ti.types.ndarray(), omega: ti.f32, coarse_sweeps: ti.i32,
               gs2: ti.template(), nu2: ti.template(), nh2: ti.i32, hier2: ti.types.ndarray(),
-              geo2: ti.types.ndarray(), rows2: ti.types.ndarray(), count2: ti.types.ndarray(),
+              geo2: ti.types.ndarray(), rows2: ti.types.ndarray(), ext2: ti.types.ndarray(), count2: ti.types.ndarray(),
               mtype2: ti.types.ndarray(), diag2: ti.types.ndarray(), wlo2: ti.types.ndarray(),
               x2: ti.types.ndarray(), b2: ti.types.ndarray(), r2: ti.types.ndarray(), omega2: ti.f32,
               coarse_sweeps2: ti.i32, scale: ti.f32):
@@ -331,35 +340,40 @@ def _mg_tail2(dim: ti.template(), gs: ti.template(), nu: ti.template(), nh: ti.i
     ti.loop_config(block_dim=1)
     for h in range(nh + nh2):
         if h < nh:
-            _tail(dim, gs, nu, h, hier, geo, rows, count, mtype, diag, wlo, x, b, r, omega, scale, coarse_sweeps)
+            _tail(dim, gs, nu, h, hier, geo, rows, ext, count, mtype, diag, wlo, x, b, r, omega, scale, coarse_sweeps)
         else:
-            _tail(dim, gs2, nu2, h - nh, hier2, geo2, rows2, count2, mtype2, diag2, wlo2, x2, b2, r2, omega2, scale,
+            _tail(dim, gs2, nu2, h - nh, hier2, geo2, rows2, ext2, count2, mtype2, diag2, wlo2, x2, b2, r2, omega2, scale,
                   coarse_sweeps2)
 
 
 @ti.kernel
 def _collect_rows(off: ti.i32, nrows: ti.i32, nx: ti.i32, mtype: ti.types.ndarray(), rows: ti.types.ndarray(),
-                  roff: ti.i32, count: ti.types.ndarray(), level: ti.i32):
-    """List, in order, the x-rows of one level that hold an unknown (serial: a few thousand rows)."""
+                  ext: ti.types.ndarray(), roff: ti.i32, count: ti.types.ndarray(), level: ti.i32):
+    """List, in order, the x-rows of one level that hold an unknown, each with the x-range from its
+    first to its last unknown (serial: a few thousand rows)."""
     count[level] = 0
     ti.loop_config(serialize=True)
     for row in range(nrows):
-        hit = 0
+        lo, hi = nx, 0
         for i in range(nx):
             if mtype[off + row * nx + i] == LIQUID:
-                hit = 1
-        if hit == 1:
+                lo = ti.min(lo, i)
+                hi = i + 1
+        if hi > 0:
             j = count[level]
             rows[roff + j] = row
+            ext[roff + j, 0] = lo
+            ext[roff + j, 1] = hi
             count[level] = j + 1
 
 
 class ActiveRows:
     """Per level of one or more independent hierarchies (e.g. one per velocity component, their levels
     in one flat array: `ActiveRows(levels_u, levels_v, ...)`), the x-rows that hold unknowns: a
-    V-cycle visits only them. The rows left out must hold x = r = 0 (prolongation and restriction read
-    them), which `build` arranges by clearing the V-cycle's x and r, so build once per operator,
-    after its levels are typed."""
+    V-cycle visits only them, from each one's first to its last unknown. The cells left out must hold
+    x = r = 0 (prolongation and restriction read them; the passes would only write 0 there), which
+    `build` arranges by clearing the V-cycle's x and r, so build once per operator, after its levels
+    are typed."""
 
     def __init__(self, levels, *more):
         self.hierarchies = [list(h) for h in (levels,) + more]
@@ -369,6 +383,7 @@ class ActiveRows:
             self.offs.append(total)
             total += int(res[1]) * int(res[2])
         self.rows = ti.ndarray(ti.i32, max(total, 1))
+        self.ext = ti.ndarray(ti.i32, (max(total, 1), 2))  # per listed row: x of its first and last unknown + 1
         self.count = ti.ndarray(ti.i32, len(self.levels))
         self.n = [0] * len(self.levels)
         self.geo = ti.ndarray(ti.i32, (len(self.levels), 5))  # per level: offset, res, first row (for _mg_tail)
@@ -380,7 +395,8 @@ class ActiveRows:
 
     def build(self, mtype, x, r) -> None:
         for l, (off, res) in enumerate(self.levels):
-            _collect_rows(off, int(res[1]) * int(res[2]), int(res[0]), mtype, self.rows, self.offs[l], self.count, l)
+            _collect_rows(off, int(res[1]) * int(res[2]), int(res[0]), mtype, self.rows, self.ext, self.offs[l],
+                          self.count, l)
         self.n = [int(v) for v in self.count.to_numpy()]
         x.fill(0.0)
         r.fill(0.0)
@@ -420,7 +436,7 @@ def vcycle(dim: int, arrays, parallel_cells: int, nu: int, omega: float, coarse_
             fs.append(npar)
             for l in range(s, s + npar):
                 (of, rf), (oc, rc) = act.levels[l], act.levels[l + 1]
-                _mg_down(dim, True, bool(flat), bool(gs_), nu_, rows, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc,
+                _mg_down(dim, True, bool(flat), bool(gs_), nu_, rows, act.ext, ro[l], nr[l], ro[l + 1], nr[l + 1], of, rf, oc,
                          rc, *arr, om, scale)
         firsts.append(fs)
     if flat:
@@ -433,17 +449,18 @@ def vcycle(dim: int, arrays, parallel_cells: int, nu: int, omega: float, coarse_
             act._serial_from(fs)
         if len(cycles) == 1:
             _mg_tail(dim, bool(gs), nu, len(firsts[0]) > 1, len(firsts[0]), active.hier, active.geo, active.rows,
-                     active.count, *arrays, omega, scale, coarse_sweeps)
+                     active.ext, active.count, *arrays, omega, scale, coarse_sweeps)
         else:
             (arr2, _, nu2, om2, csw2, act2, gs2) = cycles[1]
-            _mg_tail2(dim, bool(gs), nu, len(firsts[0]), active.hier, active.geo, active.rows, active.count, *arrays,
+            _mg_tail2(dim, bool(gs), nu, len(firsts[0]), active.hier, active.geo, active.rows, active.ext,
+                      active.count, *arrays,
                       omega, coarse_sweeps, bool(gs2), nu2, len(firsts[1]), act2.hier, act2.geo, act2.rows,
-                      act2.count, *arr2, om2, csw2, scale)
+                      act2.ext, act2.count, *arr2, om2, csw2, scale)
     for (arr, _, nu_, om, _, act, gs_), fs in zip(cycles, firsts):
         for s, npar in zip(act.start, fs):
             for l in range(s + npar - 1, s - 1, -1):
                 (of, rf), (oc, rc) = act.levels[l], act.levels[l + 1]
-                _mg_up(dim, True, bool(flat), bool(gs_), nu_, act.rows, act.offs[l], act.n[l], of, rf, oc, rc, *arr,
+                _mg_up(dim, True, bool(flat), bool(gs_), nu_, act.rows, act.ext, act.offs[l], act.n[l], of, rf, oc, rc, *arr,
                        om)
 
 
