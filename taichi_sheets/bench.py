@@ -156,12 +156,28 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
     ti.sync()
     stages_extra = {"density_eq12 gathered for every particle (reference; the sheet stage skips the interior)":
                     time.perf_counter() - t1}
+    ratio = None
+    if sim.stokes is not None and sim.viscosity is not None and sim.viscosity.active:
+        # issue 11's yardstick: the coupled solve against the projection alone on this grid (the split
+        # step's first half; the coupled solve replaces it), median of 3, from the last substep's u
+        dt, u0, ts = 0.5 * sim.dt_limit(), sim.grid.u.to_numpy(), []
+        for _ in range(3):
+            sim.grid.u.from_numpy(u0)
+            ti.sync()
+            t1 = time.perf_counter()
+            sim.pressure.project(dt, control=False)
+            ti.sync()
+            ts.append(time.perf_counter() - t1)
+        stages_extra["pressure projection alone on this grid (no viscosity; what the coupled solve replaces)"] = \
+            float(np.median(ts))
+        ratio = medians["viscosity"] / float(np.median(ts))
     total = float(totals.mean())
     res = {"benchmark": "substep_breakdown_3d", "machine": _machine(arch), "scene": scene_name, "cells": list(sim.cells),
            "particles": sim.p.n, "substeps": substeps, "substep_s": total, "substep_median_s": float(np.median(totals)),
            "substep_all_s": totals.tolist(), "stages_s": stages, "stages_median_s": medians, "extra_s": stages_extra,
            "cg_iters": sim.pressure.last["iters"],
            "visc_iters": sim.viscosity.last["iters"] if sim.viscosity is not None else None,
+           "viscous_over_pressure": ratio,
            "sheet_stages_share": float(sheet.mean() / total),
            "sheet_stages_share_median": float(np.median(sheet / totals))}
     print(f"\n3D substep breakdown: {scene_name} scene, {sim.cells} cells, {sim.p.n} particles, backend {arch}, "
@@ -177,6 +193,8 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
           f"{100 * res['sheet_stages_share_median']:.1f} %)")
     for k, v in stages_extra.items():
         print(f"  {k}: {1000 * v:.1f} ms")
+    if ratio is not None:
+        print(f"  the coupled viscous solve (median) / the projection alone: {ratio:.1f}x (issue 11's target: 2x)")
     _save(out, f"breakdown_3d_{scene_name}_{res_cells}_{arch}.json", res)
     return res
 

@@ -656,8 +656,8 @@ class StokesSolver:
 
         def precond(r, z):  # the velocity and pressure V-cycles side by side, their coarse levels in one launch
             _to_blocks(dim, r, v.mg_offs, v.mg_mtype, v.mg_b, self.pmask, nu, pr.mb, *fc)
-            vcycle(dim, varrays, visc.MG_PARALLEL_CELLS, 2, 0.67, 30, v.mg_rows, gs=True, flat=v.atomic,
-                   also=pr.cycle())
+            vcycle(dim, varrays, visc.MG_PARALLEL_CELLS, visc.MG_SMOOTH, visc.MG_OMEGA, visc.MG_COARSE_SWEEPS, v.mg_rows,
+                   gs=True, flat=v.atomic, also=pr.cycle())
             return float(_from_blocks(dim, v.mg_x, v.mg_offs, v.mg_mtype, pr.mx, self.sextra, self.pmask, nu, r, z,
                                       mr.part, *fc))
 

@@ -32,6 +32,9 @@ from .linsolve.multigrid import ActiveRows, hierarchy, vcycle
 
 MIN_DIAG = 1e-12  # faces whose row is this close to zero touch no liquid: not unknowns
 MG_PARALLEL_CELLS = 60_000  # a V-cycle level's loops run in parallel from this many cells (CPU; as pressure's)
+# the velocity V-cycles (this solve's preconditioner and the coupled solve's velocity block): Gauss–Seidel
+# sweeps before and after, ω (unused by Gauss–Seidel), Jacobi sweeps on the coarsest level
+MG_SMOOTH, MG_OMEGA, MG_COARSE_SWEEPS = 2, 0.67, 30
 
 
 @ti.func
@@ -768,7 +771,8 @@ class ViscositySolver:
             if prm.preconditioner == "jacobi":
                 return jacobi(True, r, self.diag, z, self.n, cg.part, span)
             _to_mg(dim, r, self.mg_offs, self.resf, self.mg_mtype, self.mg_b)
-            vcycle(dim, arrays, MG_PARALLEL_CELLS, 2, 0.67, 30, self.mg_rows, gs=True, flat=self.atomic)
+            vcycle(dim, arrays, MG_PARALLEL_CELLS, MG_SMOOTH, MG_OMEGA, MG_COARSE_SWEEPS, self.mg_rows, gs=True,
+                   flat=self.atomic)
             return float(_from_mg(dim, self.mg_x, self.mg_offs, self.resf, self.mg_mtype, r, z, cg.part))
 
         tol = prm.tol * max(umax, 1e-6)
