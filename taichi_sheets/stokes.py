@@ -164,15 +164,16 @@ def _j(dim: ti.template(), rhs: ti.template(), h: ti.types.ndarray(), y: ti.type
        vcm: ti.types.ndarray(), ve: ti.types.ndarray(), w: ti.types.ndarray(), pmask: ti.types.ndarray(),
        res: ivec3, resf: ivec3, slip: ti.f32, coef: ti.f64, target: ti.f64, oe: ti.i32, op: ti.i32,
        out: ti.types.ndarray(), lo: ivec3, cs: ivec3, es: ivec3):
-    _j_body(dim, rhs, h, y, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, out, lo, cs, es)
+    _j_body(dim, rhs, False, h, y, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, out, lo, cs, es)
 
 
 @ti.func
-def _j_body(dim: ti.template(), rhs: ti.template(), h: ti.template(), y: ti.template(), vcm: ti.template(),
-            ve: ti.template(), w: ti.template(), pmask: ti.template(), res, resf, slip, coef, target, oe, op,
-            out: ti.template(), lo, cs, es):
+def _j_body(dim: ti.template(), rhs: ti.template(), kscale: ti.template(), h: ti.template(), y: ti.template(),
+            vcm: ti.template(), ve: ti.template(), w: ti.template(), pmask: ti.template(), res, resf, slip, coef,
+            target, oe, op, out: ti.template(), lo, cs, es):
     """out ← J h + diag(k⁻¹, 0) y (the operator, after _jt); with `rhs`, out ← J h + (0; target)
-    for h = u** (the right-hand side). Only the samples in the boxes lo + [0, cs) (cells) and
+    for h = u** (the right-hand side); `kscale`: the strain samples × k, the stresses K L h (the
+    primal form's, see _kscale). Only the samples in the boxes lo + [0, cs) (cells) and
     lo + [0, es) (edges) are visited; the others are not unknowns and stay 0."""
     ne = 1 if ti.static(dim == 2) else 3
     for kk in range(ncells(dim, cs)):
@@ -184,6 +185,8 @@ def _j_body(dim: ti.template(), rhs: ti.template(), h: ti.template(), y: ti.temp
                 v = h[_fidx(dim, I + unit(dim, a), a, resf)] - h[_fidx(dim, I, a, resf)]
                 if ti.static(not rhs):
                     v += y[c * dim + a] / (coef * 2.0 * ti.cast(vcm[c], ti.f64))
+            if ti.static(kscale):
+                v = v * (coef * 2.0 * ti.cast(vcm[c], ti.f64))
             out[c * dim + a] = v
         v = ti.cast(0.0, ti.f64)
         if pmask[c] == 1:
@@ -206,6 +209,8 @@ def _j_body(dim: ti.template(), rhs: ti.template(), h: ti.template(), y: ti.temp
                             _tangential(dim, h, w, I, b, a, res, resf, slip)
                         if ti.static(not rhs):
                             v += y[oe + f * ne + k] / (coef * ti.cast(ve[f][k], ti.f64))
+                    if ti.static(kscale):
+                        v = v * (coef * ti.cast(ve[f][k], ti.f64))
                     out[oe + f * ne + k] = v
 
 
@@ -323,17 +328,13 @@ def _pressure_out(dim: ti.template(), y: ti.types.ndarray(), pmask: ti.types.nda
 # floored (`_velocity_masses`). MINRES 60–90 iterations a substep on the honey scene (21×48×21).
 
 @ti.func
-def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.template(), x: ti.template(), vcm: ti.template(),
-            ve: ti.template(), pmask: ti.template(), res, resf, coef, oe, op, nu, out: ti.template(), lo, es, c0,
-            c1):
-    """On t = J u: the strain samples become the stresses K ⊙ L u (the edges in _j's box lo + [0, es));
-    the pressure rows' Gᵀu go to out's q part (negated for the right-hand side; 0 where a cell has
-    no unknown, so that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q
-    (0 for the rhs); over the cells c0 ≤ c < c1 (every cell holding an unknown and _j's box)."""
-    ne = ti.static(1 if dim == 2 else 3)
+def _kscale(rhs: ti.template(), t: ti.template(), x: ti.template(), pmask: ti.template(), op, nu,
+            out: ti.template(), c0, c1):
+    """After _j_body (with `kscale`: t's strain samples are already the stresses K ⊙ L u): the
+    pressure rows' Gᵀu go to out's q part (negated for the right-hand side; 0 where a cell has no
+    unknown, so that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q
+    (0 for the rhs); over the cells c0 ≤ c < c1 (every cell holding an unknown)."""
     for c in range(c0, c1):
-        for a in ti.static(range(dim)):
-            t[c * dim + a] *= coef * 2.0 * ti.cast(vcm[c], ti.f64)  # 0 outside _j's box, but never read there
         g = t[op + c]
         o = ti.cast(0.0, ti.f64)
         q = ti.cast(0.0, ti.f64)
@@ -343,10 +344,6 @@ def _kscale(dim: ti.template(), rhs: ti.template(), t: ti.template(), x: ti.temp
                 q = x[nu + c]
         out[nu + c] = o
         t[op + c] = q
-    for q in range(ncells(dim, es)):
-        f = lin(dim, _corner(dim, lo) + unlin(dim, q, es), resf)
-        for k in ti.static(range(ne)):
-            t[oe + f * ne + k] *= coef * ti.cast(ve[f][k], ti.f64)
 
 
 @ti.func
@@ -376,10 +373,10 @@ def _primal(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), t: ti
     cost ~0.5 ms of Python each on the CPU, as much as these loops); `out` is written on the spans
     [i0, i1) (faces) and nu + [c0, c1) (cells) only."""
     if ti.static(rhs):  # J u* for the right-hand side, else J x
-        _j_body(dim, True, u0, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
+        _j_body(dim, True, True, u0, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
     else:
-        _j_body(dim, True, x, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
-    _kscale(dim, rhs, t, x, vcm, ve, pmask, res, resf, coef, oe, op, nu, out, slo, es, c0, c1)
+        _j_body(dim, True, True, x, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
+    _kscale(rhs, t, x, pmask, op, nu, out, c0, c1)
     _jt_body(dim, t, minv, w, vcm, ve, pmask, res, resf, slip, oe, op, h, flo, fs)
     _primal_u(rhs, x, h, minv, u0, u2, i0, i1, out)
 
