@@ -699,11 +699,18 @@ def coil_from_cache(run_dir, first_frame: int = 1, axis=None, slab: float | None
     roundness = float(np.sqrt(max(ev[0], 0.0) / ev[1])) if ev[1] > 0 else 0.0
     R = float(np.median(Rs))
     U1 = float(np.median([r["U1"] for r in rows]))
+    # Ω and R are taken about the nozzle's axis; where the pile (and the coil on it) has drifted off the
+    # axis, R from the axis overstates the coil's own radius and Ω·R the laying point's speed. That speed
+    # itself, the chord between frames over their interval (clear steps; a chord of the ~0.5 rad a frame
+    # turns is 1 % short of its arc), needs no centre
+    v = np.linalg.norm(np.diff(xy, axis=0), axis=1)[clear] / dt if dt.size else np.array([])
+    lay = float(np.median(v)) if v.size else float("nan")
     return dict(rows=rows, omega_rad_s=omega, R_m=R, U1_m_s=U1, turns=one_way / (2 * np.pi),
                 clear_steps=float(np.mean(clear)), roundness=roundness,
                 circling=bool(one_way > 2 * np.pi and np.mean(clear) >= 0.8 and roundness >= 0.5
                               and np.mean(np.sign(steps) == np.sign(omega)) > 0.8),
-                omega_R_over_U1=abs(omega) * R / U1 if U1 > 0 else float("nan"))
+                omega_R_over_U1=abs(omega) * R / U1 if U1 > 0 else float("nan"),
+                laying_speed_m_s=lay, laying_speed_over_U1=lay / U1 if U1 > 0 else float("nan"))
 
 
 def manufactured_poisson(n: int, dim: int = 2) -> dict:

@@ -333,12 +333,14 @@ def test_honey_scene_pours_a_hanging_viscous_rope():
     assert st["max_speed"] < 2 * sc.params["nozzle_speed"]  # it hangs from the nozzle, not free-falling
 
 
-@pytest.mark.parametrize("laying", ["coil", "fold"])
+@pytest.mark.parametrize("laying", ["coil", "off-axis coil", "fold"])
 def test_the_coil_measure_reads_a_known_laying_point(tmp_path, laying):
     """validation.coil_from_cache on a synthetic cache: a rope (radius 2 mm) hanging from a nozzle whose
-    lowest part circles the axis at R = 4 mm, Ω = 6 rad/s, falling at 0.05 m/s, above a wide pile; or
-    folds: swings along a line through the axis, 7 mm out and back in each half period (the honey
-    runs' laying point did: θ jumps by π at the axis, which an unwrapped θ read as a one-way turn)."""
+    lowest part circles the axis at R = 4 mm, Ω = 6 rad/s, falling at 0.05 m/s, above a wide pile; the
+    same circle about a centre 2.5 mm off the axis (a toppled pile's: R from the axis then overstates
+    the coil's, the laying point's speed Ω·R does not depend on a centre); or folds: swings along a
+    line through the axis, 7 mm out and back in each half period (the honey runs' laying point did: θ
+    jumps by π at the axis, which an unwrapped θ read as a one-way turn)."""
     from taichi_sheets.io import write_json, write_ply
     from taichi_sheets.validation import coil_from_cache
     dx, fps, R, om, U = 1e-3, 24.0, 0.004, 6.0, 0.05
@@ -353,6 +355,8 @@ def test_the_coil_measure_reads_a_known_laying_point(tmp_path, laying):
         lean = np.clip((0.03 - ys) / 0.018, 0.0, 1.0)            # the rope leans out towards its laying point
         if laying == "coil":
             out = R * np.array([np.cos(th), np.sin(th)])
+        elif laying == "off-axis coil":
+            out = np.array([0.0025, 0.0]) + R * np.array([np.cos(th), np.sin(th)])
         else:                                                     # along the diagonal, out and back each π
             out = 0.007 * (th % np.pi) / np.pi * np.array([1.0, 1.0]) / np.sqrt(2) * (1 if th % (2 * np.pi) < np.pi
                                                                                         else -1)
@@ -368,8 +372,12 @@ def test_the_coil_measure_reads_a_known_laying_point(tmp_path, laying):
     if laying == "fold":
         assert not r["circling"] and r["roundness"] < 0.1 and r["turns"] < 0.5, r
         return
-    assert r["circling"] and r["roundness"] > 0.9, r
-    assert abs(r["omega_rad_s"] - om) <= 0.05 * om, r
-    assert abs(r["R_m"] - R) <= 0.15 * R, r
     assert abs(r["U1_m_s"] - U) <= 1e-6, r
+    assert abs(r["laying_speed_m_s"] - om * R) <= 0.1 * om * R, r
+    if laying == "off-axis coil":  # about the axis: R 15 % large, Ω 15 % small (steps near the axis are
+        assert r["circling"] and r["R_m"] > 1.1 * R and r["omega_rad_s"] < 0.9 * om, r  # not clear)
+        return
+    assert abs(r["omega_rad_s"] - om) <= 0.05 * om, r
+    assert r["circling"] and r["roundness"] > 0.9, r
+    assert abs(r["R_m"] - R) <= 0.15 * R, r
 
