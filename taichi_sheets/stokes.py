@@ -19,7 +19,7 @@ is eliminated (its block is the diagonal V_f):
 an SPD system in y (`viscosity.stokes_solver=cg`: Jacobi-preconditioned CG, the reference; ~1200
 iterations a substep on the honey scene, which it often ended unconverged at 2000). The default keeps u
 and solves the saddle point in (δ = u − u*, q) by MINRES with a block-diagonal V-cycle preconditioner
-(`_kscale`'s block comment): 60–90 iterations there, 13.6× faster than the dual, the same velocities
+(`_q_rows`'s block comment): 60–90 iterations there, 13.6× faster than the dual, the same velocities
 (test). G is the pressure gradient on faces, w(q_I − q_{I−e});
 the air cells' pressure is the known σκ (surface tension's jump), moved into u** = u* − V⁻¹·(its
 force). The liquid fraction V_f plays the ghost-fluid θ at the surface (both are the liquid's share
@@ -173,7 +173,7 @@ def _j_body(dim: ti.template(), rhs: ti.template(), kscale: ti.template(), h: ti
             target, oe, op, out: ti.template(), lo, cs, es):
     """out ← J h + diag(k⁻¹, 0) y (the operator, after _jt); with `rhs`, out ← J h + (0; target)
     for h = u** (the right-hand side); `kscale`: the strain samples × k, the stresses K L h (the
-    primal form's, see _kscale). Only the samples in the boxes lo + [0, cs) (cells) and
+    primal form's, see _q_rows). Only the samples in the boxes lo + [0, cs) (cells) and
     lo + [0, es) (edges) are visited; the others are not unknowns and stay 0."""
     ne = 1 if ti.static(dim == 2) else 3
     for kk in range(ncells(dim, cs)):
@@ -328,8 +328,8 @@ def _pressure_out(dim: ti.template(), y: ti.types.ndarray(), pmask: ti.types.nda
 # floored (`_velocity_masses`). MINRES 60–90 iterations a substep on the honey scene (21×48×21).
 
 @ti.func
-def _kscale(rhs: ti.template(), t: ti.template(), x: ti.template(), pmask: ti.template(), op, nu,
-            out: ti.template(), c0, c1):
+def _q_rows(rhs: ti.template(), t: ti.template(), x: ti.template(), pmask: ti.template(), op, nu,
+           out: ti.template(), c0, c1):
     """After _j_body (with `kscale`: t's strain samples are already the stresses K ⊙ L u): the
     pressure rows' Gᵀu go to out's q part (negated for the right-hand side; 0 where a cell has no
     unknown, so that MINRES's vectors hold 0 on what is not an unknown) and make room for x's q
@@ -369,14 +369,14 @@ def _primal(dim: ti.template(), rhs: ti.template(), x: ti.types.ndarray(), t: ti
             out: ti.types.ndarray(), slo: ivec3, cs: ivec3, es: ivec3, flo: ivec3, fs: ivec3, i0: ti.i32, i1: ti.i32,
             c0: ti.i32, c1: ti.i32):
     """out ← K x, the saddle point's operator (or, with `rhs`, its right-hand side from u0 = u*), as
-    the four passes J, K-scaling, Jᵀ and the velocity rows in one launch (a MINRES iteration's launches
+    the passes J (its strain samples × k), the pressure rows, Jᵀ and the velocity rows in one launch (a MINRES iteration's launches
     cost ~0.5 ms of Python each on the CPU, as much as these loops); `out` is written on the spans
     [i0, i1) (faces) and nu + [c0, c1) (cells) only."""
     if ti.static(rhs):  # J u* for the right-hand side, else J x
         _j_body(dim, True, True, u0, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
     else:
         _j_body(dim, True, True, x, t, vcm, ve, w, pmask, res, resf, slip, coef, target, oe, op, t, slo, cs, es)
-    _kscale(rhs, t, x, pmask, op, nu, out, c0, c1)
+    _q_rows(rhs, t, x, pmask, op, nu, out, c0, c1)
     _jt_body(dim, t, minv, w, vcm, ve, pmask, res, resf, slip, oe, op, h, flo, fs)
     _primal_u(rhs, x, h, minv, u0, u2, i0, i1, out)
 
@@ -617,7 +617,7 @@ class StokesSolver:
         return iters, res, res <= tol, cg.q, self.op
 
     def _solve_primal(self, dt, slip, coef, target, tol):
-        """MINRES on the saddle point (see `_kscale`'s block comment); h ← −δ (u = u* + δ)."""
+        """MINRES on the saddle point (see `_q_rows`'s block comment); h ← −δ (u = u* + δ)."""
         g, v, pr, dim, nu = self.grid, self.visc, self.pressure, self.dim, self.nu
         mr, t = self.mr, self.t
         # the loops visit only the unknown faces' box (a rope fills ~1/3 of the honey grid's) and the
@@ -672,7 +672,6 @@ class StokesSolver:
         res = mr.norm / math.sqrt(max(nf, 1))
         _neg_velocity(mr.x, nu, self.h)
         return iters, res, mr.norm <= atol, mr.x, nu
-
 
     def _spans(self, flo, fs, slo, cs) -> tuple:
         """MINRES's index spans of the unknowns: the velocities' (faces f·dim + a, f in the unknown faces'

@@ -284,8 +284,7 @@ def _level(geo: ti.template(), l):
 @ti.func
 def _tail(dim: ti.template(), gs: ti.template(), nu: ti.template(), h, hier: ti.template(), geo: ti.template(),
           rows: ti.template(), ext: ti.template(), count: ti.template(), mtype: ti.template(), diag: ti.template(),
-          wlo: ti.template(),
-          x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, coarse_sweeps):
+          wlo: ti.template(), x: ti.template(), b: ti.template(), r: ti.template(), omega, scale, coarse_sweeps):
     """Hierarchy h's V-cycle from its first serial level (hier: finest level's index, level count,
     first serial level) down to the coarsest and back, serially."""
     l0, L, first = hier[h, 0], hier[h, 1], hier[h, 2]
