@@ -21,11 +21,12 @@ short tower (to ~0.9 s) that then topples as a whole, throwing the laying point 
 looked at) and the pile stayed against it, so whether the rope then coiled or folded along the wall's normal
 turned on small changes (session 16: the sub-cell film drag, or a κ rule at sheets' medial axes, each made
 seed 0 fold, 0.1–0.3 turns). In 3 cm the walls are 15 mm away and the rope coils with both on. Measured with
-`validation.coil_from_cache` from frame 24 (1 s) to 48 (session 18, defaults): seed 0 Ω = 13.3 rad/s,
-R = 5.3 mm, U₁ = 65 mm/s, Ω·R/U₁ = 1.08 over 2.0 turns, circling (from frame 36: 1.30, the coil tightening
-on its growing pile); seed 1 Ω = 12.8 rad/s (the other sense), Ω·R/U₁ = 1.07 over 2.0 turns (1.32 from frame 36);
-seed 2 Ω = 14.0 rad/s, R = 5.4 mm, 1.17 over 2.2 turns (1.48 from frame 36: over the issue's 20 % band). Session 17's
-runs (the same code up to round-off in the solver's sums): 1.08 / 0.83 / 1.22; without the film drag
+`validation.coil_from_cache` from frame 24 (1 s) to 48 on session 18's final code: seed 0 Ω = −14.2 rad/s,
+R = 5.4 mm, U₁ = 63 mm/s, Ω·R/U₁ = 1.21 over 2.3 turns, circling (the laying point's own speed over U₁, which needs
+no centre: 1.11; about the axis R and Ω read a coil on a pile toppled off the axis wrongly); seed 2 1.07 (1.01) over
+2.0 turns; seed 1 meanders, coiling and folding in turn (1.0 turn, not circling). The same code before its last
+round-off changes: 1.08 / 1.07 / 1.17 (seeds 0 / 1 / 2, all circling); session 17's: 1.08 / 0.83 / 1.22. From
+frame 36 the ratio is 1.2–1.5, the coil tightening on its growing pile. Without the film drag
 (seed 0) 1.15 over 2.3 turns. The ropes stay round on the pile: 50 Pa·s honey 4 mm deep spreads as a gravity current
 at ~ρgh³/(μL) ≈ 2 mm/s. Until session 15 the position correction's springs relaxed the particles' lattice
 strain (an elastic force the liquid does not have; an overdamped drop relaxed 1.42× too fast), which spread
@@ -34,7 +35,7 @@ number (1e-3 here: `correction.reynolds_limited`) a rope 3.5 cells across at the
 folded tower (seed 0: 0.45 turns) or laid one loose loop (seed 1: 1.0 turn, Ω·R/U₁ 0.61), hence res 64. Air
 is entrained where the rope lays itself onto the pile (`entrain`, a look parameter). The grid's capillary
 waves are overdamped (μ/√(ρσΔx) ≈ 210), so the scene lifts the capillary limit (`solver`); `run honey` took
-9 min 53 s with pictures in session 18 (557 s simulating, 64 MINRES iterations a substep, 81 bubbles entrained);
+9 min 34 s with pictures in session 18 (538 s simulating, 64 MINRES iterations a substep, 64 bubbles entrained);
 15 min 36 s in session 17 (891 s simulating) before the coupled solve's launches were fused and its loops kept to
 the unknowns (`bench compare --scene honey --rev 5461bbc`: see benchmarks/README.md). A thicker 1 cm rope of 150 Pa·s falling 4.5 cm stays a column and
 only piles up.
