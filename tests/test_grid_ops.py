@@ -256,5 +256,14 @@ def test_minres_solves_a_saddle_point_system_that_cg_cannot():
     xb = big.x.to_numpy()
     assert it2 == iters and np.abs(xb[idx] - exact).max() <= 1e-8 * np.abs(exact).max()
     assert not np.isnan(xb).any() and not xb[np.setdiff1d(np.arange(big.n), idx)].any()
+    for vec in big._v:                                      # from a guess too: every work vector ends clean
+        vec.from_numpy(np.full(big.n, np.nan))
+    xg = np.zeros(big.n)
+    xg[idx] = exact + 1e-3 * rng.standard_normal(nu + nq)
+    guess = ti.ndarray(ti.f64, big.n)
+    guess.from_numpy(xg)
+    big.solve(apply_big, precond_big, 1e-12, 500, x0=guess, spans=((7, 7 + nu), (nu + 20, nu + 20 + nq)))
+    assert np.abs(big.x.to_numpy()[idx] - exact).max() <= 1e-8 * np.abs(exact).max()
+    assert not any(np.isnan(vec.to_numpy()).any() for vec in big._v)
     with pytest.raises(ValueError, match="spans"):
         big.solve(apply_big, precond_big, 1e-12, 5, spans=((7, 7 + nu), (5, 9)))

@@ -114,9 +114,10 @@ class MINRES:
         start or below atol. Return (iterations, the estimate's ratio to its start).
 
         `spans` = ((a0, a1), (b0, b1)): every unknown's index lies in [a0, a1) or [b0, b1) (a0 ≤ a1 ≤ b0
-        ≤ b1); the vector updates and sums visit only those (a honey rope's unknowns fill ~half the
-        grid's index range). Then b and x0 must be 0 at the other indices, and `apply` and `precond`
-        must read only the unknowns and write 0 there or nothing (the solve zeroes its work vectors)."""
+        ≤ b1); the vector updates and sums visit only those (a honey rope's unknowns span ~2/3 of the
+        grid's index range at the end of its pour). Then b and x0 must be 0 at the other indices, and
+        `apply` and `precond` must read only the unknowns and write 0 there or nothing (the solve
+        zeroes its work vectors)."""
         n = self.n
         self.history = []  # the estimate's ratio per iteration (diagnostics)
         r1, r2, y, v, w, w1, w2 = self._v
@@ -125,7 +126,7 @@ class MINRES:
             raise ValueError(f"MINRES spans {spans} are not ordered inside [0, {n}]")
         sp = (a0, a1, b0, b1)
         if spans is not None:
-            for vec in (y, v, w1):  # the others are copied from b or x0 or filled below
+            for vec in (r1, y, v, w1):  # r1 is then written on the spans only (from x0); r2 copies it
                 vec.fill(0.0)
         if x0 is None:
             self.x.fill(0.0)
