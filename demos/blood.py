@@ -12,13 +12,15 @@ impact on a smooth floor; the lamella should reach ~0.9·We^¼ ≈ 5.6 D, Clanet
 The lamella thins below a cell within 2 ms (0.17 mm from 4 ms on, under half a cell), where the floor's
 drag on a film thinner than a cell holds it (wall stress 3μū/h: viscosity._film_drag). Measured at the
 defaults (res 120): the stain's radius (98th percentile of the particles' distance from the axis) peaks
-at 2.54 D at 7 ms, D_max/D0 = 5.1, against 4.79 from Laan et al. 2014's fit to blood drops (+7 %) and
-5.6 from Clanet et al. 2004 (−9 %), then recoils to 2.14 D by 37 ms (session 17, with the medial-axis κ rule;
-session 16's run reads 2.56 / 2.13 D by the same measure). Without the film drag the lamella slid on to the walls (5 D) by 5 ms.
-Still missing: contact-line physics (the floor wets neutrally), and the stain thins along seams on the grid's x and
-z axes through the impact point, which open into holes by 16–40 ms (tension retracting their edges). They are the
-grid's, not the seeding lattice's: `--set jitter=0.1` keeps them, and so does an impact axis 0.3 cells off the
-grid planes (session 17)."""
+at 2.56 D at 7 ms, D_max/D0 = 5.1, against 4.79 from Laan et al. 2014's fit to blood drops (+7 %) and
+5.6 from Clanet et al. 2004 (−9 %), then recoils to 2.10 D by 37 ms (session 20; on a lattice 2.54 / 2.13 D).
+Without the film drag the lamella slid on to the walls (5 D) by 5 ms.
+The drop's particles start jittered (`jitter`, 0.5 d0): on a lattice no particle lies on the planes x = x_c
+and z = z_c (its rows straddle them) and the radial flow never carries one across, so the stain opened seams
+along them that tension split into quadrants by 16–40 ms (jitter 0.1 and an impact 0.3 cells off the grid
+planes, tried in session 17, leave those planes empty too). Jittered, the stain stays one piece to 40 ms
+(one connected component at 40 ms; on the lattice 36, the largest 99.4 % of the particles). Still missing: contact-line physics (the
+floor wets neutrally)."""
 import math
 
 from taichi_sheets.materials import BLOOD
@@ -35,9 +37,11 @@ def impact_speed(height: float) -> float:
 
 
 def build(dim: int = 3, diameter: float = 0.0046, height: float = 1.0, width: float = 10.0,
-          depth: float = 1.6) -> Scene:
+          depth: float = 1.6, jitter: float = 0.5) -> Scene:
     """Drop `diameter` (m) after a fall of `height` (m, 0.05-3); domain `width` × `depth` drop
-    diameters (the lamella spreads to ~0.9·We^¼ ≈ 5.6 diameters, Clanet et al. 2004)."""
+    diameters (the lamella spreads to ~0.9·We^¼ ≈ 5.6 diameters, Clanet et al. 2004); `jitter` (d0,
+    0–0.5) of the drop's seeded particles (`LiquidBody.jitter`: a lattice opens seams along the planes
+    through the impact point)."""
     if not 0.05 <= height <= 3.0:
         raise ValueError(f"height = {height} m is out of range: valid range [0.05, 3] m")
     D = diameter
@@ -48,7 +52,7 @@ def build(dim: int = 3, diameter: float = 0.0046, height: float = 1.0, width: fl
         size, c, vel = (W, H), (0.5 * W, yc), (0.0, -v)
     else:
         size, c, vel = (W, H, W), (0.5 * W, yc, 0.5 * W), (0.0, -v, 0.0)
-    return Scene("blood", dim, size, liquids=[LiquidBody(Sphere(c, 0.5 * D), vel)], material=BLOOD,
+    return Scene("blood", dim, size, liquids=[LiquidBody(Sphere(c, 0.5 * D), vel, jitter=jitter)], material=BLOOD,
                  res=120, frames=40, fps=1000.0, description=SUMMARY,
-                 params=dict(diameter=diameter, height=height, width=width, depth=depth, impact_speed=v),
+                 params=dict(diameter=diameter, height=height, width=width, depth=depth, jitter=jitter, impact_speed=v),
                  camera=dict())

@@ -123,7 +123,7 @@ def _fill_deep(dim: ti.template(), x: ti.types.ndarray(), lvl: ti.types.ndarray(
 
 @ti.kernel
 def _merge(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-           fl: ti.types.ndarray(), n: ti.i32, nn: ti.types.ndarray()) -> ti.i32:
+           fl: ti.types.ndarray(), af: ti.types.ndarray(), n: ti.i32, nn: ti.types.ndarray()) -> ti.i32:
     """Alg. 2's merge of each mutual-nearest pair into its lower index (one thread per pair)."""
     k = 0
     for i in range(n):
@@ -134,6 +134,7 @@ def _merge(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), 
                 mt = mi + mj
                 x[i] = (mi * x[i] + mj * x[j]) / mt
                 v[i] = (mi * v[i] + mj * v[j]) / mt
+                af[i] = (mi * af[i] + mj * af[j]) / mt  # APIC's affine velocity (transfer = apic)
                 m[i] = mt
                 lvl[i] = lvl[i] + lvl[j]
                 m[j] = 0.0
@@ -176,7 +177,7 @@ def _offset(dim: ti.template(), seed, i, k, step):
 @ti.kernel
 def _split(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
            lvl: ti.types.ndarray(), fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(),
-           n: ti.i32, cnt: ti.types.ndarray(), off: ti.types.ndarray(), d0: ti.f32, L: ti.types.vector(3, ti.f32),
+           af: ti.types.ndarray(), n: ti.i32, cnt: ti.types.ndarray(), off: ti.types.ndarray(), d0: ti.f32, L: ti.types.vector(3, ti.f32),
            seed: ti.i32, step: ti.i32) -> ti.i32:
     """Alg. 2's split: child 0 takes the parent's slot, the others go to n + off[i] + k − 1."""
     k_all = 0
@@ -203,6 +204,7 @@ def _split(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: 
                 fl[s] = f
                 st[s] = ti.Vector([1.0] * dim)
                 ax[s] = ti.Matrix.identity(ti.f32, dim)
+                af[s] = af[i]  # the children inherit the parent's affine velocity
             k_all += 1
     return k_all
 
@@ -257,7 +259,7 @@ class Adaptive:
         n = p.n
         _nearest(self.dim, p.x, p.m, p.level, p.flags, n, cells.start, self.depth, g.res3, g.dx,
                  prm.merge_depth, self.lmax, self.steps, self.nn)
-        merged = _merge(p.x, p.v, p.m, p.level, p.flags, n, self.nn)
+        merged = _merge(p.x, p.v, p.m, p.level, p.flags, p.c, n, self.nn)
         _split_count(self.dim, p.x, p.level, n, self.depth, g.res3, g.dx, prm.split_depth, self.nn)
         _exclusive_scan(self.nn, self.off, self.bsum, n + 1)
         extra = int(self.off[n])
@@ -266,7 +268,7 @@ class Adaptive:
             p.reserve(n + extra)
             self._ensure(p.capacity)
             L = [float(s) for s in g.size] + [0.0] * (3 - self.dim)
-            split = _split(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, n, self.nn, self.off,
+            split = _split(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, p.c, n, self.nn, self.off,
                            self.d0, ti.Vector(L), self.seed, self.steps)
             p.n = n + extra
         self.last = dict(n_merged=int(merged), n_split=int(split))

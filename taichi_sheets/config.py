@@ -272,6 +272,11 @@ class SolverParams(Validated):
                            "(free fall exact, waves keep their energy, the volume 10x steadier; a rigid "
                            "rotation loses (ω·dt)²/2 of its energy per substep), with the ghost-fluid "
                            "surface of a liquid cell reading ρ ≤ ½ at its own centre")
+    transfer: str = param("flip", choices=("flip", "apic"),
+                          doc="particle-grid transfer (transfer.py): flip is Eq. 16's FLIP/PIC blend; apic adds "
+                          "the affine velocity of Jiang et al. 2015 (each particle carries the grid velocity's "
+                          "gradient C_p from G2P and deposits v_p + C_p·(x_face − x_p) in P2G), so the PIC part "
+                          "keeps a flow's linear part: rotation, a wave's strain")
     max_substeps: int = param(2000, 1, 1000000, doc="substeps per frame above which the run is a blow-up")
     max_speed: float = param(1000.0, 0.0, None, lo_open=True, unit="m/s",
                              doc="particle speed above which the run is a blow-up")

@@ -124,6 +124,33 @@ def sample_velocity(dim: ti.template(), u: ti.template(), x, dx, res):
 
 
 @ti.func
+def sample_velocity_gradient(dim: ti.template(), u: ti.template(), x, dx, res):
+    """∂u_a/∂x_b (row a, column b) of the multilinear face interpolant at x: APIC's affine velocity
+    C_p (Jiang et al. 2015, with Δx-spaced multilinear weights: C = Σ_i u_i ∇w_i(x_p)). Exact for a
+    linear field, so a rigid rotation's C is its rotation rate."""
+    G = ti.Matrix([[0.0] * dim for _ in range(dim)])
+    for a in ti.static(range(dim)):
+        g = x / dx - 0.5
+        g[a] += 0.5
+        base = ti.Vector([0] * dim)
+        f = ti.Vector([0.0] * dim)
+        for b in ti.static(range(dim)):
+            hi = res[b] - 1 + (1 if b == a else 0)
+            gb = ti.min(ti.max(g[b], 0.0), ti.cast(hi, ti.f32))
+            base[b] = ti.min(ti.cast(ti.floor(gb), ti.i32), hi - 1)
+            f[b] = gb - base[b]
+        for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
+            ua = u[base + o][a]
+            for c in ti.static(range(dim)):
+                dw = 1.0 / dx
+                for b in ti.static(range(dim)):
+                    if b != c:
+                        dw *= f[b] if o[b] == 1 else 1.0 - f[b]
+                G[a, c] += (dw if o[c] == 1 else -dw) * ua
+    return G
+
+
+@ti.func
 def sample_nodes(dim: ti.template(), phi: ti.template(), x, dx, res):
     """Multilinear interpolation of a node field (shape res + 1) at x; returns value and gradient."""
     g = x / dx

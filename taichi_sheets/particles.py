@@ -22,14 +22,15 @@ TRANSIENT = THIN | SURFACE
 LIQUID_SHIFT = 8
 LIQUID_MASK = 15 << LIQUID_SHIFT
 
-ATTRS = ("x", "v", "m", "level", "flags", "stretch", "axes")
+ATTRS = ("x", "v", "m", "level", "flags", "stretch", "axes", "c")
 
 
 @ti.kernel
 def _copy_in(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-             fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(), sx: ti.types.ndarray(),
-             sv: ti.types.ndarray(), sm: ti.types.ndarray(), sl: ti.types.ndarray(), sf: ti.types.ndarray(),
-             sst: ti.types.ndarray(), sax: ti.types.ndarray(), offset: ti.i32, k: ti.i32):
+             fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(), af: ti.types.ndarray(),
+             sx: ti.types.ndarray(), sv: ti.types.ndarray(), sm: ti.types.ndarray(), sl: ti.types.ndarray(),
+             sf: ti.types.ndarray(), sst: ti.types.ndarray(), sax: ti.types.ndarray(), saf: ti.types.ndarray(),
+             offset: ti.i32, k: ti.i32):
     for i in range(k):
         x[offset + i] = sx[i]
         v[offset + i] = sv[i]
@@ -38,6 +39,7 @@ def _copy_in(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray()
         fl[offset + i] = sf[i]
         st[offset + i] = sst[i]
         ax[offset + i] = sax[i]
+        af[offset + i] = saf[i]
 
 
 @ti.kernel
@@ -70,13 +72,15 @@ class Particles:
     level ℓ (base particles it stands for, SPEC §1), flags (bits above), and the anisotropy of the
     local distribution (Ando Eq. 17–19): stretch = eigenvalues σ1 ≥ … ≥ σd of the covariance (m²)
     and axes = its eigenvectors as columns (identity and the isotropic lattice value off the surface).
-    The surface mesher and the position correction read them."""
+    The surface mesher and the position correction read them. c: the affine velocity ∂u/∂x (1/s) of
+    `SolverParams.transfer = apic` (zero, and unused, with flip)."""
 
     def __init__(self, dim: int, capacity: int = 1024):
         self.dim = dim
         self.n = 0
         self.capacity = 0
         self.level_max = 1  # largest level ever added (kernels for unit particles only where it is 1)
+        self.affine = False  # C_p in use (`transfer=apic`): the sort moves it and checkpoints keep it
         self._alloc(max(16, capacity))
         self._stats = ti.ndarray(ti.f32, 2)
 
@@ -84,7 +88,8 @@ class Particles:
         d = self.dim
         return dict(x=ti.Vector.ndarray(d, ti.f32, cap), v=ti.Vector.ndarray(d, ti.f32, cap),
                     m=ti.ndarray(ti.f32, cap), level=ti.ndarray(ti.i32, cap), flags=ti.ndarray(ti.i32, cap),
-                    stretch=ti.Vector.ndarray(d, ti.f32, cap), axes=ti.Matrix.ndarray(d, d, ti.f32, cap))
+                    stretch=ti.Vector.ndarray(d, ti.f32, cap), axes=ti.Matrix.ndarray(d, d, ti.f32, cap),
+                    c=ti.Matrix.ndarray(d, d, ti.f32, cap))
 
     def _alloc(self, cap):
         keep = self.numpy() if self.n else None
@@ -105,7 +110,7 @@ class Particles:
         """After a gather into `back`, make it current (the sort's double buffer)."""
         self.front, self.back = self.back, self.front
 
-    def add(self, x, v, m=None, level=None, flags=None, stretch=None, axes=None):
+    def add(self, x, v, m=None, level=None, flags=None, stretch=None, axes=None, c=None):
         x = np.asarray(x, np.float32).reshape(-1, self.dim)
         k = len(x)
         if k == 0:
@@ -118,10 +123,12 @@ class Particles:
             np.broadcast_to(np.asarray(stretch, np.float32), (k, self.dim))
         axes = np.broadcast_to(np.eye(self.dim, dtype=np.float32), (k, self.dim, self.dim)) if axes is None else \
             np.broadcast_to(np.asarray(axes, np.float32), (k, self.dim, self.dim))
+        c = np.zeros((k, self.dim, self.dim), np.float32) if c is None else \
+            np.broadcast_to(np.asarray(c, np.float32), (k, self.dim, self.dim))
         self.level_max = max(self.level_max, int(level.max()))
         self.reserve(self.n + k)
         st = self._make(k)
-        for name, arr in zip(ATTRS, (x, v, m, level, flags, stretch, axes)):
+        for name, arr in zip(ATTRS, (x, v, m, level, flags, stretch, axes, c)):
             st[name].from_numpy(np.ascontiguousarray(arr))
         f = self.front
         _copy_in(*(f[a] for a in ATTRS), *(st[a] for a in ATTRS), self.n, k)
@@ -133,7 +140,7 @@ class Particles:
             self._alloc(int(max(n, 1.5 * self.capacity)))
 
     def numpy(self) -> dict[str, np.ndarray]:
-        return {name: self.front[name].to_numpy()[: self.n] for name in ATTRS}
+        return {name: self.front[name].to_numpy()[: self.n] for name in ATTRS if name != "c" or self.affine}
 
     def load(self, d: dict[str, np.ndarray]):
         self.n = 0
@@ -141,7 +148,8 @@ class Particles:
         if len(d["x"]) > self.capacity:
             self.capacity = 0
             self._alloc(len(d["x"]))
-        self.add(d["x"], d["v"], d["m"], d["level"], d["flags"], d.get("stretch"), d.get("axes"))
+        self.add(d["x"], d["v"], d["m"], d["level"], d["flags"], d.get("stretch"), d.get("axes"),
+                 d.get("c"))
 
     def speed_stats(self) -> tuple[float, int]:
         if self.n == 0:

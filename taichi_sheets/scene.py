@@ -20,10 +20,15 @@ MAX_LIQUIDS = 16  # distinct viscosities per scene (4 bits of the particle flags
 @dataclass
 class LiquidBody:
     """Liquid filling `shape` ∩ domain at t = 0, moving at `velocity` (m/s); `viscosity` (Pa·s) its own
-    dynamic viscosity (None: the scene material's). Liquids share the material's density and σ."""
+    dynamic viscosity (None: the scene material's). Liquids share the material's density and σ.
+    `jitter` (d0, 0–0.5): random offset per axis of this body's seeded particles (None:
+    `SolverParams.jitter`). A lattice has no particle on the planes through a symmetric body's centre
+    (its rows straddle them) and a radial flow never carries one across, so a drop spreading into a
+    lamella opens seams along them; 0.5 (anywhere in each particle's d0 cube) closes them."""
     shape: Shape
     velocity: tuple = (0.0, 0.0, 0.0)
     viscosity: float | None = None
+    jitter: float | None = None
 
 
 @dataclass
@@ -120,6 +125,8 @@ class Scene:
             if not np.all(np.isfinite(v)) or np.linalg.norm(v) > 1e3:
                 raise ConfigError(f"liquid {i} velocity {tuple(lb.velocity)} must be finite and below "
                                   "1000 m/s")
+            if lb.jitter is not None and not 0.0 <= float(lb.jitter) <= 0.5:
+                raise ConfigError(f"liquid {i} jitter = {lb.jitter} is out of range: valid range [0, 0.5] d0")
         for i, e in enumerate(self.emitters):
             c, v = np.asarray(e.center, float), np.asarray(e.velocity, float)
             if c.size != self.dim or v.size != self.dim:
@@ -178,7 +185,8 @@ class Scene:
                          "viscosity_pa_s": self.material.viscosity,
                          "surface_tension_n_m": self.material.surface_tension},
             "liquids": [{"shape": l.shape.describe(), "velocity_m_s": list(l.velocity),
-                         **({"viscosity_pa_s": l.viscosity} if l.viscosity is not None else {})}
+                         **({"viscosity_pa_s": l.viscosity} if l.viscosity is not None else {}),
+                         **({"jitter_d0": l.jitter} if l.jitter is not None else {})}
                         for l in self.liquids],
             "solids": [{"shape": s.shape.describe()} for s in self.solids],
             "emitters": [vars(e) | {"center": list(e.center), "velocity": list(e.velocity)} for e in self.emitters],

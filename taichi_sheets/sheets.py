@@ -606,7 +606,8 @@ def _accept_count(cpi: ti.types.ndarray(), cpj: ti.types.ndarray(), nc: ti.i32, 
 
 @ti.kernel
 def _insert(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-            fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), n: ti.i32,
+            fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(), af: ti.types.ndarray(),
+            n: ti.i32,
             cx: ti.types.ndarray(), cv: ti.types.ndarray(), cpi: ti.types.ndarray(), cpj: ti.types.ndarray(),
             nc: ti.i32, acc: ti.types.ndarray(), aoff: ti.types.ndarray(), kpar: ti.types.ndarray()):
     """Alg. 1 mass bookkeeping: a parent in k accepted insertions gives each child m/(k+2) and keeps
@@ -623,6 +624,7 @@ def _insert(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
             fl[t] = INSERTED | THIN | (fl[i] & LIQUID_MASK)  # the first parent's liquid
             stretch[t] = stretch[i]
             axes[t] = axes[i]
+            af[t] = 0.5 * (af[i] + af[j])  # APIC's affine velocity (transfer = apic): the parents'
     for i in range(n):
         if kpar[i] > 0:
             k = kpar[i]
@@ -734,7 +736,7 @@ class Sheets:
         if k:
             c, n0 = self.cand, p.n
             p.reserve(n0 + k)
-            _insert(p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, n0, c.x, c.v, c.level, c.flags, c.n,
+            _insert(p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, p.c, n0, c.x, c.v, c.level, c.flags, c.n,
                     self.cacc, self.caoff, self.kpar)
             p.n = n0 + k
         return k

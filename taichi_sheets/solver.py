@@ -16,7 +16,7 @@ from .emitters import NozzleSource
 from .errors import ConfigError, SimulationError
 from .grid import Grid, classify
 from .neighbors import CellSort
-from .particles import DEAD, EMITTED, LIQUID_SHIFT, Particles
+from .particles import ATTRS, DEAD, EMITTED, LIQUID_SHIFT, Particles
 from .pressure import PressureSolver
 from .scene import Scene
 from .sheets import Sheets
@@ -41,7 +41,7 @@ def seed_particles(scene: Scene, dx: float, cells, jitter: float, rng) -> tuple[
     velocities and flags (the liquid's viscosity index, particles.LIQUID_SHIFT)."""
     dim, d0 = scene.dim, 0.5 * dx
     n = [2 * c for c in cells]
-    xs, vs, fs = [], [], []
+    xs, vs, fs, amps = [], [], [], []
     axes = [(np.arange(k) + 0.5) * d0 for k in n]
     for i0 in range(0, n[0], 64):  # slabs keep memory small on big grids
         sub = [axes[0][i0:i0 + 64]] + axes[1:]
@@ -56,11 +56,16 @@ def seed_particles(scene: Scene, dx: float, cells, jitter: float, rng) -> tuple[
                 xs.append(pts[inside])
                 vs.append(np.broadcast_to(np.asarray(body.velocity, float)[:dim], (int(inside.sum()), dim)))
                 fs.append(np.full(int(inside.sum()), scene.viscosity_index(body) << LIQUID_SHIFT, np.int32))
+                amps.append(np.full(int(inside.sum()), jitter if body.jitter is None else float(body.jitter)))
     if not xs:
         return np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0, np.int32)
     x, v, f = np.concatenate(xs), np.concatenate(vs), np.concatenate(fs)
-    if jitter > 0:
-        x = x + rng.uniform(-jitter * d0, jitter * d0, size=x.shape)
+    amp = np.concatenate(amps)
+    if np.all(amp == jitter):
+        if jitter > 0:
+            x = x + rng.uniform(-jitter * d0, jitter * d0, size=x.shape)
+    elif amp.max() > 0:  # bodies with their own jitter (LiquidBody.jitter)
+        x = x + rng.uniform(-1.0, 1.0, size=x.shape) * (amp * d0)[:, None]
     return x, v, f
 
 
@@ -82,6 +87,7 @@ class Simulation:
             raise ConfigError(f"scene {scene.name!r}: no liquid lies inside the open domain at res {self.res} "
                               f"(Δx = {self.dx:.4g} m); enlarge the liquid or raise --res")
         self.p = Particles(self.dim, capacity=max(1024, int(1.25 * len(x))))
+        self.p.affine = self.params.transfer == "apic"
         self.p.add(x, v, flags=fl)
         self._initial_mass = float(len(x))  # full-particle units; emission adds to it
         self.bubbles = bubbles.BubbleSet(scene, params.gravity)      # SPEC §12: massless, carried
@@ -237,7 +243,7 @@ class Simulation:
         self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
         with self._stage("p2g"):                                       # Eq. 11 (+ Eq. 15 mass)
             transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, level_max=p.level_max,
-                         moved=prm.correction.enabled, n_sorted=n_sorted)
+                         moved=prm.correction.enabled, n_sorted=n_sorted, affine=prm.transfer == "apic")
         with self._stage("classify"):
             classify(g, prm.alpha_liquid)                              # Eq. 15
             if self.adaptive is not None:
@@ -278,7 +284,8 @@ class Simulation:
             extrapolate.extrapolate(g, prm.extrapolation_layers)       # §1.10
         with self._stage("g2p"):
             transfer.g2p(p, g, prm.flip_alpha,                         # Eq. 16 (PIC-er at a tense surface)
-                         prm.surface_tension.flip_alpha_surface if self.tension is not None else None)
+                         prm.surface_tension.flip_alpha_surface if self.tension is not None else None,
+                         affine=prm.transfer == "apic")
         with self._stage("advect"):
             if shift:
                 advection.shift(p, g, g.uw)
@@ -424,7 +431,7 @@ class Simulation:
         return d
 
     def load_state(self, d) -> None:
-        self.p.load({k: d[f"p_{k}"] for k in ("x", "v", "m", "level", "flags", "stretch", "axes") if f"p_{k}" in d})
+        self.p.load({k: d[f"p_{k}"] for k in ATTRS if f"p_{k}" in d})
         if self.adaptive is not None:
             self.p.level_max = max(self.p.level_max, self.adaptive.lmax)
             if "adaptive_ctype" in d:

@@ -11,7 +11,7 @@ import math
 
 import taichi as ti
 
-from .funcs import cell_of, inside, ivec3, lin, ncells, sample_velocity, w_sharp
+from .funcs import cell_of, inside, ivec3, lin, ncells, sample_velocity, sample_velocity_gradient, w_sharp
 
 STENCIL_REACH = 2       # cells a particle's writes reach along the slab axis (faces and centres)
 SURFACE_RHO = 0.95      # a cell whose B-spline density is below this lies within ~1 cell of the surface
@@ -34,23 +34,28 @@ def _acc_cell(arr: ti.template(), c, val, atomic: ti.template()):
 
 
 @ti.func
-def _face(dim: ti.template(), atomic: ti.template(), a: ti.template(), I, g, vp, mp, h, dx, res,
-          u: ti.template(), uw: ti.template()):
+def _face(dim: ti.template(), atomic: ti.template(), affine: ti.template(), a: ti.template(), I, g, vp, cp, mp,
+          h, dx, res, u: ti.template(), uw: ti.template()):
     ok = True
     for b in ti.static(range(dim)):
         if I[b] < 0 or I[b] > res[b] - 1 + (1 if b == a else 0):
             ok = False
     if ok:
-        r2 = ((I - g) * dx).norm_sqr()
+        r = (I - g) * dx
+        r2 = r.norm_sqr()
         if r2 < h * h:
             wgt = mp * w_sharp(r2, h)
-            _acc_face(u, I, a, wgt * vp[a], atomic)
+            va = vp[a]
+            if ti.static(affine):  # APIC (Jiang et al. 2015): the particle's local linear field at the face
+                for b in ti.static(range(dim)):
+                    va += cp[a, b] * r[b]
+            _acc_face(u, I, a, wgt * va, atomic)
             _acc_face(uw, I, a, wgt, atomic)
 
 
 @ti.func
-def _faces(dim: ti.template(), atomic: ti.template(), xp, vp, mp, h, dx, res, u: ti.template(),
-           uw: ti.template()):
+def _faces(dim: ti.template(), atomic: ti.template(), affine: ti.template(), xp, vp, cp, mp, h, dx, res,
+           u: ti.template(), uw: ti.template()):
     """Eq. 11's sharp kernel of support h on the faces it reaches. Loops, not an unrolled stencil:
     the unrolled 3D P2G (3·3³ face blocks and 2³·3³ density blocks) took 312 s to compile on a
     fresh cache, these loops 4.8 s, for P2G 8 % slower (244 vs 226 ms, 439 k particles, 64³)."""
@@ -66,12 +71,12 @@ def _faces(dim: ti.template(), atomic: ti.template(), xp, vp, mp, h, dx, res, u:
         if ti.static(dim == 2):
             for i in range(lo[0], hi[0] + 1):
                 for j in range(lo[1], hi[1] + 1):
-                    _face(dim, atomic, a, ti.Vector([i, j]), g, vp, mp, h, dx, res, u, uw)
+                    _face(dim, atomic, affine, a, ti.Vector([i, j]), g, vp, cp, mp, h, dx, res, u, uw)
         else:
             for i in range(lo[0], hi[0] + 1):
                 for j in range(lo[1], hi[1] + 1):
                     for k in range(lo[2], hi[2] + 1):
-                        _face(dim, atomic, a, ti.Vector([i, j, k]), g, vp, mp, h, dx, res, u, uw)
+                        _face(dim, atomic, affine, a, ti.Vector([i, j, k]), g, vp, cp, mp, h, dx, res, u, uw)
 
 
 @ti.func
@@ -101,19 +106,21 @@ def _spread_mass(dim: ti.template(), atomic: ti.template(), SC: ti.template(), x
 
 @ti.func
 def _scatter(dim: ti.template(), atomic: ti.template(), merged: ti.template(), SC: ti.template(),
-             p, x: ti.template(), v: ti.template(), m: ti.template(), lvl: ti.template(), dx, res, support,
-             rho_scale, u: ti.template(), uw: ti.template(), cmass: ti.template(), rho: ti.template()):
+             affine: ti.template(), p, x: ti.template(), v: ti.template(), af: ti.template(), m: ti.template(),
+             lvl: ti.template(), dx, res, support, rho_scale, u: ti.template(), uw: ti.template(),
+             cmass: ti.template(), rho: ti.template()):
     xp, vp, mp = x[p], v[p], m[p]
+    cp = af[p] if ti.static(affine) else ti.Matrix.zero(ti.f32, dim, dim)
     ell = 1
     if ti.static(merged):  # adaptive sampling (SPEC §3): levels above 1
         ell = lvl[p]
     if ell <= 1:
-        _faces(dim, atomic, xp, vp, mp, support * dx, dx, res, u, uw)
+        _faces(dim, atomic, affine, xp, vp, cp, mp, support * dx, dx, res, u, uw)
         _acc_cell(cmass, lin(dim, cell_of(dim, xp, dx, res), res), mp, atomic)  # Eq. 15 counts the mass inside each cell
     else:
         # Eq. 11: support 1.4·Δx·ℓ^(1/d) (radius scales with the particle's level)
         lf = ti.pow(ti.cast(ell, ti.f32), 1.0 / dim)
-        _faces(dim, atomic, xp, vp, mp, support * dx * lf, dx, res, u, uw)
+        _faces(dim, atomic, affine, xp, vp, cp, mp, support * dx * lf, dx, res, u, uw)
         _spread_mass(dim, atomic, SC, xp, mp, 0.5 * dx * lf, dx, res, cmass)
     # Density level set at cell centres: quadratic B-spline weights (separable, 3 cells per axis;
     # a full lattice sums to exactly N0, and a flat half-space reads exactly ½ at its edge, like the
@@ -169,14 +176,15 @@ def _clear(u: ti.types.ndarray(), uw: ti.types.ndarray(), cmass: ti.types.ndarra
 
 @ti.kernel
 def _p2g(dim: ti.template(), atomic: ti.template(), merged: ti.template(), SC: ti.template(),
-         x: ti.types.ndarray(),
-         v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(), n: ti.i32,
+         affine: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), af: ti.types.ndarray(),
+         m: ti.types.ndarray(), lvl: ti.types.ndarray(), n: ti.i32,
          start: ti.types.ndarray(), res: ivec3, dx: ti.f32, support: ti.f32, rho_scale: ti.f32,
          slab: ti.i32, colour: ti.i32, ncol: ti.i32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
          cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
     if ti.static(atomic):
         for p in range(n):
-            _scatter(dim, atomic, merged, SC, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+            _scatter(dim, atomic, merged, SC, affine, p, x, v, af, m, lvl, dx, res, support, rho_scale, u, uw,
+                     cmass, rho)
     else:
         nk = res[dim - 1]
         plane = ncells(dim, res) // nk
@@ -186,20 +194,21 @@ def _p2g(dim: ti.template(), atomic: ti.template(), merged: ti.template(), SC: t
             c0 = s * slab * plane
             c1 = ti.min((s + 1) * slab, nk) * plane
             for p in range(start[c0], start[c1]):
-                _scatter(dim, atomic, merged, SC, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+                _scatter(dim, atomic, merged, SC, affine, p, x, v, af, m, lvl, dx, res, support, rho_scale, u, uw,
+                         cmass, rho)
 
 
 @ti.kernel
-def _p2g_tail(dim: ti.template(), merged: ti.template(), SC: ti.template(), x: ti.types.ndarray(),
-              v: ti.types.ndarray(),
-              m: ti.types.ndarray(), lvl: ti.types.ndarray(), n0: ti.i32, n: ti.i32, res: ivec3, dx: ti.f32,
+def _p2g_tail(dim: ti.template(), merged: ti.template(), SC: ti.template(), affine: ti.template(),
+              x: ti.types.ndarray(), v: ti.types.ndarray(), af: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(), n0: ti.i32, n: ti.i32, res: ivec3, dx: ti.f32,
               support: ti.f32, rho_scale: ti.f32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
               cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
     """The particles appended after the sort (sheet insertions, a few hundred): one serial pass
     after both colours, so it races with nothing."""
     ti.loop_config(serialize=True)
     for p in range(n0, n):
-        _scatter(dim, False, merged, SC, p, x, v, m, lvl, dx, res, support, rho_scale, u, uw, cmass, rho)
+        _scatter(dim, False, merged, SC, affine, p, x, v, af, m, lvl, dx, res, support, rho_scale, u, uw, cmass,
+                 rho)
 
 
 @ti.kernel
@@ -221,9 +230,9 @@ def _finish(dim: ti.template(), u: ti.types.ndarray(), uw: ti.types.ndarray(), w
 
 
 @ti.kernel
-def _g2p(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti.i32, u: ti.types.ndarray(),
-         u_old: ti.types.ndarray(), dx: ti.f32, res: ivec3, alpha: ti.f32, rho: ti.types.ndarray(),
-         alpha_surface: ti.f32):
+def _g2p(dim: ti.template(), affine: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+         af: ti.types.ndarray(), n: ti.i32, u: ti.types.ndarray(), u_old: ti.types.ndarray(), dx: ti.f32, res: ivec3,
+         alpha: ti.f32, rho: ti.types.ndarray(), alpha_surface: ti.f32):
     for p in range(n):
         un = sample_velocity(dim, u, x[p], dx, res)
         uo = sample_velocity(dim, u_old, x[p], dx, res)
@@ -233,6 +242,8 @@ def _g2p(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), n: ti
                 a = alpha_surface
         # Eq. 16: u_p ← α(u_p + Δu_grid) + (1 − α)·u_grid
         v[p] = a * (v[p] + un - uo) + (1.0 - a) * un
+        if ti.static(affine):
+            af[p] = sample_velocity_gradient(dim, u, x[p], dx, res)
 
 
 def stencil(support: float, level_max: int, dim: int) -> int:
@@ -246,7 +257,7 @@ def spread_cells(level_max: int, dim: int) -> int:
 
 
 def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved: bool = False,
-        n_sorted: int | None = None) -> None:
+        n_sorted: int | None = None, affine: bool = False) -> None:
     """Eq. 11 on every face, cell masses (Eq. 15) and the density level set; faces left without a
     particle are marked invalid for extrapolation.
 
@@ -265,22 +276,25 @@ def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved:
     # a splash's centre made one thread wait for the other)
     ncol, slab = (3, reach) if moved else (2, 2 * reach + 1)
     _clear(grid.u, grid.uw, grid.cmass, grid.rho)
-    args = (p.x, p.v, p.m, p.level, p.n, cells.start, grid.res3, grid.dx, support,
+    args = (p.x, p.v, p.c, p.m, p.level, p.n, cells.start, grid.res3, grid.dx, support,
             1.0 / 2 ** dim, slab)  # N0 = 2^d particles per full cell
     outs = (grid.u, grid.uw, grid.cmass, grid.rho)
     if atomic:
-        _p2g(dim, True, merged, SC, *args, -1, 1, *outs)
+        _p2g(dim, True, merged, SC, affine, *args, -1, 1, *outs)
     else:
         for colour in range(ncol):
-            _p2g(dim, False, merged, SC, *args, colour, ncol, *outs)
+            _p2g(dim, False, merged, SC, affine, *args, colour, ncol, *outs)
         if p.n > n_sorted:
-            _p2g_tail(dim, merged, SC, p.x, p.v, p.m, p.level, n_sorted, p.n, grid.res3, grid.dx, support, 1.0 / 2 ** dim,
-                      *outs)
+            _p2g_tail(dim, merged, SC, affine, p.x, p.v, p.c, p.m, p.level, n_sorted, p.n, grid.res3, grid.dx, support,
+                      1.0 / 2 ** dim, *outs)
     _finish(dim, grid.u, grid.uw, grid.w, grid.valid)
 
 
-def g2p(p, grid, alpha: float, alpha_surface: float | None = None) -> None:
+def g2p(p, grid, alpha: float, alpha_surface: float | None = None, affine: bool = False) -> None:
     """Eq. 16; particles in cells within about a cell of the surface (ρ < SURFACE_RHO) take
-    `alpha_surface` instead (surface tension acts on FLIP's particle noise there)."""
-    _g2p(grid.dim, p.x, p.v, p.n, grid.u, grid.u_old, grid.dx, grid.res3, alpha, grid.rho,
+    `alpha_surface` instead (surface tension acts on FLIP's particle noise there). `affine`: APIC
+    (Jiang et al. 2015): each particle also takes the grid velocity's gradient at it, and P2G
+    deposits v_p + C_p·(x_face − x_p): the PIC part of Eq. 16 then keeps the linear part of the
+    flow (a rotation, a wave's strain) that a plain PIC transfer averages away."""
+    _g2p(grid.dim, affine, p.x, p.v, p.c, p.n, grid.u, grid.u_old, grid.dx, grid.res3, alpha, grid.rho,
          alpha if alpha_surface is None else alpha_surface)

@@ -288,7 +288,7 @@ def standing_wave(res: int = 32, amplitude: float = 0.004, periods: float = 1.5,
 
 def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revolutions: float = 1.0,
                   viscosity: float = 10.0, flip_alpha: float = 1.0, coupling: str = "split",
-                  advection: str = "trapezoid") -> dict:
+                  advection: str = "trapezoid", transfer: str = "flip") -> dict:
     """A freely rotating blob (no gravity, μ = 10 Pa·s) keeps its angular momentum: a rigid rotation
     has no strain rate, so the full-stress viscous term leaves it alone (SPEC §11), while a
     component-wise Laplacian damps it. 2 revolutions per second, radius 1 cm in a 4 cm box; the
@@ -308,6 +308,7 @@ def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revo
     scene = Scene("blob", dim, (L,) * dim, liquids=[LiquidBody(Sphere(tuple(c), R))], material=mat,
                   frames=10, fps=10)
     prm = SolverParams(gravity=0.0, flip_alpha=flip_alpha, sheets=SheetParams(enabled=False), advection=advection,
+                       transfer=transfer,
                        correction=CorrectionParams(enabled=False),
                        viscosity=ViscosityParams(enabled="true", method=method, coupling=coupling))
     sim = Simulation(scene, prm, res=res)
@@ -317,6 +318,9 @@ def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revo
     v = np.zeros_like(d["x"])
     v[:, 0], v[:, 1] = -om * r[:, 1], om * r[:, 0]
     d["v"] = v
+    d["c"] = np.zeros((len(v), dim, dim), np.float32)
+    if transfer == "apic":  # the rotation's velocity gradient, as G2P would have left it
+        d["c"][:, 0, 1], d["c"][:, 1, 0] = -om, om
     sim.p.load(d)
     sim._speed = float(np.abs(v).max())
 
@@ -337,7 +341,7 @@ def rotating_blob(dim: int = 2, res: int = 32, method: str = "variational", revo
         iters += st["visc_iters"]
         dts.append(0.05 / st["substeps"])
     return dict(case="rotating_blob", dim=dim, res=res, method=method, coupling=coupling, revolutions=revolutions,
-                advection=advection, momentum_ratio=Lz() / L0, drift_per_rev=(1.0 - Lz() / L0) / revolutions,
+                advection=advection, transfer=transfer, momentum_ratio=Lz() / L0, drift_per_rev=(1.0 - Lz() / L0) / revolutions,
                 radius_ratio=radius() / r0,
                 dt_over_viscous_limit=min(dts) / (mat.density * sim.dx ** 2 / viscosity),
                 cg_iters=iters, wall_s=time.perf_counter() - t_start)

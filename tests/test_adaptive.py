@@ -174,3 +174,27 @@ def test_a_cache_frame_of_an_adaptive_run_reads_back_as_the_unit_particles_it_st
     liq, bubbles = read_frame(tmp_path / "0001.ply", 3)
     assert len(liq) == 9 and bubbles is None
     assert np.allclose(liq[1:].mean(0), x[1], atol=1e-6)
+
+
+def test_a_resumed_apic_run_with_adaptive_sampling_is_the_same_run():
+    """APIC's C_p (`transfer=apic`) travels through the sort, merges, splits and the checkpoint: 3 + 3 frames
+    in two Simulations equal 6 in one, bit for bit, with mass exact (merges and splits on)."""
+    scene = load_scene("dam-break", 2, {"a": "0.146", "length": "3", "height": "2.2"})
+    prm = apply_overrides(SolverParams(), {**ON, "transfer": "apic", "advection": "leapfrog"})
+    a = Simulation(scene, prm, res=30)
+    m0 = a.p.total_mass()
+    for _ in range(6):
+        a.step(1 / 50)
+    b = Simulation(scene, prm, res=30)
+    for _ in range(3):
+        b.step(1 / 50)
+    assert "p_c" in b.state()
+    c = Simulation(scene, prm, res=30)
+    c.load_state(b.state())
+    for _ in range(3):
+        st = c.step(1 / 50)
+    assert max(st["n_per_level"]) > 1
+    for k in ("x", "v", "m", "level", "c"):
+        assert np.array_equal(a.p.numpy()[k], c.p.numpy()[k]), k
+    assert np.abs(a.p.numpy()["c"]).max() > 0.1  # the dam break's shear: C_p is carried, not zero
+    assert abs(a.p.total_mass() - m0) <= 1e-9 * m0

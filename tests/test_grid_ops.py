@@ -19,7 +19,9 @@ def test_sort_orders_by_cell_and_keeps_attributes(dim):
     res, dx = (7, 5, 6)[:dim], 0.1
     x = rng.uniform(0, 1, (3000, dim)) * np.array(res) * dx
     p = Particles(dim, 4000)
-    p.add(x, np.zeros_like(x), m=np.arange(3000, dtype=np.float32))
+    p.affine = True  # transfer=apic: the sort moves C_p too
+    c = np.arange(3000, dtype=np.float32)[:, None, None] * np.ones((dim, dim), np.float32)  # APIC's C_p
+    p.add(x, np.zeros_like(x), m=np.arange(3000, dtype=np.float32), c=c)
     cs = CellSort(dim, res, dx)
     cs.sort(p)
     d = p.numpy()
@@ -30,6 +32,7 @@ def test_sort_orders_by_cell_and_keeps_attributes(dim):
     assert start[-1] == 3000 and np.all(np.bincount(flat, minlength=np.prod(res)) == np.diff(start))
     orig = d["m"].astype(int)  # mass carried the original index
     assert np.allclose(d["x"], x[orig].astype(np.float32))
+    assert np.array_equal(d["c"], c[orig])
     for c in np.unique(flat):  # stable within a cell: reproducible runs
         assert np.all(np.diff(orig[flat == c]) > 0)
     # particles flagged DEAD are dropped by the next sort (the sort is the compaction)
@@ -267,3 +270,49 @@ def test_minres_solves_a_saddle_point_system_that_cg_cannot():
     assert not any(np.isnan(vec.to_numpy()).any() for vec in big._v)
     with pytest.raises(ValueError, match="spans"):
         big.solve(apply_big, precond_big, 1e-12, 5, spans=((7, 7 + nu), (5, 9)))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_apic_transfers_a_linear_field_exactly_from_scattered_particles(dim):
+    """APIC (`transfer = apic`, Jiang et al. 2015): particles at random positions carrying a linear field
+    v = A·x + b with C_p = A deposit exactly A·x_f + b on every face (the weighted mean of each particle's
+    own linear field at the face); G2P then returns v_p and C_p = A. The plain FLIP/PIC deposit of the same
+    particles averages A·x_p and is off by the weights' lopsidedness (the test fails without the affine term)."""
+    A = np.array([[0.3, -0.2, 0.1], [0.5, 0.1, -0.4], [0.2, 0.3, 0.2]])[:dim, :dim]
+    b = np.array([0.7, -1.1, 0.4])[:dim]
+    sim, x = _lattice_sim(dim, 16 if dim == 2 else 12, lambda x: x @ A.T + b)
+    sim.p.affine = True
+    rng = np.random.default_rng(3)
+    x = np.clip(x + rng.uniform(-0.5, 0.5, x.shape) * 0.5 * sim.dx, 1e-4, np.array(sim.grid.size) - 1e-4)
+    v = x @ A.T + b
+    lo, hi = x.min(0) + 2 * sim.dx, x.max(0) - 2 * sim.dx  # faces and particles well inside the liquid
+    errs = {}
+    for affine in (False, True):
+        sim.p.load(dict(x=x, v=v, m=np.ones(len(x)), level=np.ones(len(x), int), flags=np.zeros(len(x), int),
+                        c=np.broadcast_to(A, (len(x), dim, dim))))
+        sim.cells_sort.sort(sim.p)
+        transfer.p2g(sim.p, sim.cells_sort, sim.grid, 1.4, False, affine=affine)
+        u = sim.grid.u.to_numpy()
+        e = 0.0
+        for a in range(dim):
+            n = [sim.grid.res[k] + (1 if k == a else 0) for k in range(dim)]
+            idx = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, dim)
+            xf = (idx + 0.5) * sim.dx
+            xf[:, a] -= 0.5 * sim.dx
+            inner = np.all((xf > lo) & (xf < hi), axis=1)
+            got = u[tuple(idx[inner].T)][:, a]
+            e = max(e, float(np.abs(got - (xf[inner] @ A.T + b)[:, a]).max()))
+        errs[affine] = e
+        if affine:
+            sim.grid.u_old.copy_from(sim.grid.u)
+            sim.p.load(dict(x=x, v=np.zeros_like(v), m=np.ones(len(x)), level=np.ones(len(x), int),
+                            flags=np.zeros(len(x), int)))
+            transfer.g2p(sim.p, sim.grid, 0.0, affine=True)
+            d = sim.p.numpy()
+            xs = d["x"].astype(np.float64)
+            interior = np.all((xs > lo + sim.dx) & (xs < hi - sim.dx), axis=1)
+            assert np.abs(d["v"][interior] - (xs[interior] @ A.T + b)).max() < 2e-5
+            assert np.abs(d["c"][interior] - A).max() < 2e-4
+    print(errs)
+    assert errs[True] < 2e-5, errs
+    assert errs[False] > 1e-3, errs  # the plain deposit is off by ~|A|·Δx·(jitter): what APIC removes

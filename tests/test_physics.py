@@ -128,14 +128,17 @@ def test_a_jittered_nozzle_breaks_the_lattices_symmetry_and_repeats_per_seed():
     assert np.array_equal(layers(0.2, 0, start=1)[:n] - lattice[:n], a[n:2 * n] - lattice[n:2 * n])
 
 
-@pytest.mark.parametrize("cfl,advection", [(1.0, "trapezoid"), (2.0, "trapezoid"), (1.0, "leapfrog")])
-def test_dam_break_front_matches_reference_and_leads_experiment(cfl, advection):
+@pytest.mark.parametrize("cfl,advection,transfer", [(1.0, "trapezoid", "flip"), (2.0, "trapezoid", "flip"),
+                                                    (1.0, "leapfrog", "flip"), (2.0, "leapfrog", "apic")])
+def test_dam_break_front_matches_reference_and_leads_experiment(cfl, advection, transfer):
     """At T = 3 the liquid's volume (Σ min(ρ, 1)) has drifted by −0.09 % at CFL 1 and −0.39 % at CFL 2
     (−1.0 % and −2.4 % before the density correction; CFL 3 still loses 4 %: see `density_correction`).
     The leapfrog: front within 1.9 / 2.1 / 2.2 % of the reference at CFL 1 / 2 / 3 (trapezoid 2.9 / 3.1 /
     3.8 %), volume −0.09 % at CFL 1 but −2.1 / −7.1 % at CFL 2 / 3: its thin cells' surface at their own
-    centre leaves the front's spray without pressure support (θ = 1 there: −0.56 / −7.2 %)."""
-    r = dam_break_front(16, params=SolverParams(cfl=cfl, advection=advection))
+    centre leaves the front's spray without pressure support (θ = 1 there: −0.56 / −7.2 %). The leapfrog
+    with APIC (`transfer=apic`): front within 2.7 / 1.9 / 1.9 % at CFL 1 / 2 / 3, volume −0.08 / −0.41 /
+    −5.3 % (the trapezoid with APIC: front 5.7 % ahead at CFL 1, outside the bound)."""
+    r = dam_break_front(16, params=SolverParams(cfl=cfl, advection=advection, transfer=transfer))
     e = front_errors(r)
     print("dam break Z", r["Z"], "vs SPH", e["z_ref"], "errors", e["err_ref"], "vs experiment", e["dev_exp"],
           "volume", r["volume_change"])
@@ -181,6 +184,10 @@ def test_the_leapfrog_keeps_a_standing_waves_energy_and_volume_and_the_trapezoid
     assert 0.88 <= leap["energy_ratio"] <= 1.05 and abs(leap["volume_change"]) <= 0.006, leap
     assert 0.9 <= full["energy_ratio"] <= 1.05 and abs(full["volume_change"]) <= 0.001, full
     assert abs(full["period_error"]) <= 0.01, full
+    apic = standing_wave(32, periods=1.5, sets={"advection": "leapfrog", "transfer": "apic"})
+    print(apic)  # measured 0.983, period −0.6 %, volume −0.02 % (APIC with the trapezoid: 1.47, the gain unhidden)
+    assert 0.95 <= apic["energy_ratio"] <= 1.05 and abs(apic["volume_change"]) <= 0.001, apic
+    assert abs(apic["period_error"]) <= 0.01, apic
 
 
 def test_same_seed_reproduces_bit_for_bit():
@@ -240,3 +247,24 @@ def test_a_crowded_block_of_particles_spreads_back_to_rest_density(dim, strength
         assert abs(V / (0.5 * L ** dim) - 1.0) < 0.005, V
     else:
         assert peak > 1.4
+
+
+def test_a_bodys_own_jitter_moves_only_its_particles():
+    """`LiquidBody.jitter` (the crown's and blood's drops) offsets that body's seeded particles by up to
+    ±jitter·d0 per axis and leaves the others on the lattice; out of [0, 0.5] it is refused by name."""
+    from taichi_sheets.errors import ConfigError
+    from taichi_sheets.solver import seed_particles
+    L, res = 1.0, 16
+    d0 = 0.5 * L / res
+    scene = Scene("two", 2, (L, L), liquids=[LiquidBody(Box((0.0, 0.0), (L, 0.25))),
+                                             LiquidBody(Sphere((0.5, 0.6), 0.2), jitter=0.5)])
+    x, _, _ = seed_particles(scene, L / res, (res, res), 0.0, np.random.default_rng(0))
+    off = np.abs((x / d0 - 0.5) - np.round(x / d0 - 0.5)) * d0   # distance from the lattice, per axis
+    film = x[:, 1] < 0.25
+    assert np.all(off[film] < 1e-9)
+    assert off[~film].max() > 0.4 * d0 and off[~film].max() <= 0.5 * d0 + 1e-9
+    x2, _, _ = seed_particles(scene, L / res, (res, res), 0.0, np.random.default_rng(0))
+    assert np.array_equal(x, x2)
+    bad = Scene("bad", 2, (L, L), liquids=[LiquidBody(Sphere((0.5, 0.5), 0.2), jitter=0.7)])
+    with pytest.raises(ConfigError, match=r"jitter = 0.7 is out of range: valid range \[0, 0.5\]"):
+        bad.validate()

@@ -36,19 +36,34 @@ def test_oscillating_drop_mode_2_period(cells, bound):
 
 
 def test_capillary_wave_follows_prosperettis_solution():
-    """Tension and viscosity together against Prosperetti (1981), 16 cells per wavelength. Measured:
-    RMS/a0 0.28, frequency 7 % low (0.35 and 11 % with the flat κ filter, whose κ reads 0.92 of this wave's;
-    the sharp filter's 0.99 leaves the jump's own 3.5 % low ω² on the first substep with the exact κ, and the
-    run loses 3 % more), decay 1.8/s against 0.70/s (the surface's PIC fraction α = 0.5; 0.66/s and RMS/a0
-    0.22 with surface_tension.flip_alpha_surface=0.95). The issue's RMS/a0 ≤ 0.05 is NOT met; these bounds
-    guard what it does. With the tension jump taken in both halves of the split projection (the bug before
-    session 6) the wave ran 1.4× too fast."""
+    """Tension and viscosity together against Prosperetti (1981), 16 cells per wavelength, with the solver's
+    defaults (trapezoid, FLIP). Measured: RMS/a0 0.28, frequency 7 % low (0.35 and 11 % with the flat κ
+    filter, whose κ reads 0.92 of this wave's; the sharp filter's 0.99 leaves the jump's own 3.5 % low ω² on
+    the first substep with the exact κ, and the run loses 3 % more), decay 1.8/s against 0.70/s (the
+    surface's PIC fraction α = 0.5 averages the wave's strain away; 0.66/s and RMS/a0 0.22 with
+    surface_tension.flip_alpha_surface=0.95). With the tension jump taken in both halves of the split
+    projection (the bug before session 6) the wave ran 1.4× too fast."""
     r = capillary_wave(16, 0.01)
     print({k: v for k, v in r.items() if k not in ("t", "a", "a_ref")})
     assert abs(r["a_initial_over_a0"] - 1.0) < 1e-3, r
     assert 0.9 <= r["omega_ratio"] <= 1.05, r
     assert r["decay_ref_per_s"] <= r["decay_per_s"] <= 3.0 * r["decay_ref_per_s"], r
     assert r["rms_over_a0"] <= 0.32, r
+
+
+@pytest.mark.parametrize("cells, rms", [(16, 0.12), pytest.param(32, 0.065, marks=pytest.mark.slow)])
+def test_capillary_wave_with_the_leapfrog_and_apic(cells, rms):
+    """The same wave with `advection=leapfrog, transfer=apic` (what the tension scenes run): APIC's affine
+    velocity keeps the wave's strain through the surface's PIC share, and the leapfrog adds no energy
+    (with APIC and the trapezoid the wave decays at 0.51/s, under the reference's 0.70: the trapezoid's
+    gain shows once the transfer no longer hides it). Measured: RMS/a0 0.105 at 16 cells per wavelength
+    (ω 0.979, decay 0.82/s), 0.056 at 32 (ω 1.003, decay 0.674/s against 0.699): first order, towards
+    the issue's 0.05 at 16, which is NOT met (the jump's own ω is 2 % low there)."""
+    r = capillary_wave(cells, 0.01, sets={"advection": "leapfrog", "transfer": "apic"})
+    print({k: v for k, v in r.items() if k not in ("t", "a", "a_ref")})
+    assert r["rms_over_a0"] <= rms, r
+    assert abs(r["omega_ratio"] - 1.0) <= (0.03 if cells == 16 else 0.01), r
+    assert abs(r["decay_per_s"] / r["decay_ref_per_s"] - 1.0) <= (0.3 if cells == 16 else 0.1), r
 
 
 def test_drops_near_walls_stay_where_they_are():
@@ -144,6 +159,26 @@ def test_blood_scene_is_a_50_microlitre_drop_with_tension_and_viscosity():
     with pytest.raises(Exception, match="height"):
         load_scene("blood", 3, {"height": "10"})
 
+
+@pytest.mark.parametrize("jitter", [0.5, pytest.param(0.0, marks=pytest.mark.xfail(strict=True, reason="a lattice "
+                         "has no particle on the planes through the drop's centre and the radial flow never "
+                         "carries one across: the seam"))])
+def test_a_spreading_blood_drop_has_no_seams_through_its_centre(jitter):
+    """Known answer: an axisymmetric lamella has no preferred plane through its axis, so the particles
+    within half a cell of the plane z = z_c (along +x, 8–16 cells out, after 2 ms at the default 12 cells
+    across the drop) are as many per unit width as those within 4 cells of it. Measured: 0.99 with the
+    scene's jittered drop (`scene.jitter=0.5`); 0.43 on a lattice (at 1 ms: 0.42 within a quarter cell,
+    0.0 there with the sheet stage off: only its insertions put particles there), the gap that opened
+    into seams along the x and z axes and split the stain into quadrants by 16-40 ms (sessions 12-19)."""
+    sim = Simulation(load_scene("blood", 3, {"jitter": str(jitter)}))
+    sim.step(2e-3)
+    x = sim.p.numpy()["x"].astype(float)
+    c = 0.5 * np.array(sim.grid.size)
+    rz = (x[:, 2] - c[2]) / sim.dx
+    band = (x[:, 0] - c[0] > 8 * sim.dx) & (x[:, 0] - c[0] < 16 * sim.dx) & (np.abs(rz) < 4)
+    share = np.count_nonzero(np.abs(rz[band]) < 0.5) / np.count_nonzero(band) * 8.0
+    print("particles within half a cell of the plane / uniform:", share)
+    assert share >= 0.75, share
 
 
 def test_blood_spurt_scene_pulses_an_arterial_jet_at_a_wall():
