@@ -95,8 +95,9 @@ def unit(dim: ti.template(), a):
 
 
 @ti.func
-def sample_faces(dim: ti.template(), u: ti.template(), a: ti.template(), x, dx, res):
-    """Multilinear interpolation of face component a at position x (m)."""
+def face_cell(dim: ti.template(), a: ti.template(), x, dx, res):
+    """The lower corner of the 2^d faces of component a around x and x's fractions between them
+    (clamped to the faces that exist)."""
     g = x / dx - 0.5
     g[a] += 0.5
     base = ti.Vector([0] * dim)
@@ -106,6 +107,13 @@ def sample_faces(dim: ti.template(), u: ti.template(), a: ti.template(), x, dx, 
         gb = ti.min(ti.max(g[b], 0.0), ti.cast(hi, ti.f32))
         base[b] = ti.min(ti.cast(ti.floor(gb), ti.i32), hi - 1)
         f[b] = gb - base[b]
+    return base, f
+
+
+@ti.func
+def sample_faces(dim: ti.template(), u: ti.template(), a: ti.template(), x, dx, res):
+    """Multilinear interpolation of face component a at position x (m)."""
+    base, f = face_cell(dim, a, x, dx, res)
     s = 0.0
     for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
         wgt = 1.0
@@ -130,15 +138,7 @@ def sample_velocity_gradient(dim: ti.template(), u: ti.template(), x, dx, res):
     linear field, so a rigid rotation's C is its rotation rate."""
     G = ti.Matrix([[0.0] * dim for _ in range(dim)])
     for a in ti.static(range(dim)):
-        g = x / dx - 0.5
-        g[a] += 0.5
-        base = ti.Vector([0] * dim)
-        f = ti.Vector([0.0] * dim)
-        for b in ti.static(range(dim)):
-            hi = res[b] - 1 + (1 if b == a else 0)
-            gb = ti.min(ti.max(g[b], 0.0), ti.cast(hi, ti.f32))
-            base[b] = ti.min(ti.cast(ti.floor(gb), ti.i32), hi - 1)
-            f[b] = gb - base[b]
+        base, f = face_cell(dim, a, x, dx, res)
         for o in ti.static(ti.grouped(ti.ndrange(*([2] * dim)))):
             ua = u[base + o][a]
             for c in ti.static(range(dim)):
