@@ -109,17 +109,21 @@ class Grid:
 
 
 @ti.kernel
-def _classify(cmass: ti.types.ndarray(), solid: ti.types.ndarray(), ctype: ti.types.ndarray(), full: ti.f32,
-              alpha: ti.f32):
-    # Eq. 15: φ_L = α_L·N0·m0 − Σ_cell m_i; liquid where φ_L ≤ 0, which keeps spray out of the solve
+def _classify(cmass: ti.types.ndarray(), rho: ti.types.ndarray(), solid: ti.types.ndarray(),
+              ctype: ti.types.ndarray(), full: ti.f32, alpha: ti.f32):
+    # Eq. 15: φ_L = α_L·N0·m0 − Σ_cell m_i; liquid where φ_L ≤ 0, which keeps spray out of the solve.
+    # Also liquid where the density level set reads ρ ≥ ½ (inside the liquid): a cell that FLIP's
+    # shearing particles left nearly empty amid full ones (the 2D dam break's floor row, a few times a
+    # second at CFL 3) is not air; as air it took p = 0, the liquid around fell into it and packed to
+    # ρ ≈ 2.5, and Σ min(ρ, 1) lost 4 % by T = 3 (0.4 % with this rule; a lone particle's ρ peaks at ~0.14)
     for c in cmass:
         t = AIR
         if solid[c] != 0:
             t = SOLID
-        elif alpha * full - cmass[c] <= 0.0:
+        elif alpha * full - cmass[c] <= 0.0 or rho[c] >= 0.5:
             t = LIQUID
         ctype[c] = t
 
 
 def classify(grid, alpha_liquid: float) -> None:
-    _classify(grid.cmass, grid.solid_cell, grid.ctype, float(2 ** grid.dim), alpha_liquid)
+    _classify(grid.cmass, grid.rho, grid.solid_cell, grid.ctype, float(2 ** grid.dim), alpha_liquid)

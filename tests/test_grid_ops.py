@@ -316,3 +316,32 @@ def test_apic_transfers_a_linear_field_exactly_from_scattered_particles(dim):
     print(errs)
     assert errs[True] < 2e-5, errs
     assert errs[False] > 1e-3, errs  # the plain deposit is off by ~|A|·Δx·(jitter): what APIC removes
+
+
+def test_a_cell_emptied_amid_liquid_stays_liquid_and_spray_stays_air():
+    """Eq. 15 (mass ≥ α_L of a full cell) or the density level set ρ ≥ ½: a 3D tank whose particles have
+    left one interior cell empty (FLIP's shear does this along the dam break's floor) keeps that cell
+    liquid (as air it took p = 0 and the liquid packed into it: the 2D dam break lost 4 % of its volume
+    by T = 3 at CFL 3, 0.65 % with the rule); a lone particle in the air (⅛ of a cell's mass, under
+    α_L = 0.2; ρ ≈ 0.05 at most) stays air."""
+    from taichi_sheets.grid import AIR, LIQUID, classify
+    scene = load_scene("hydrostatic", 3, {"depth": "0.5"})
+    sim = Simulation(scene, SolverParams(), res=12)
+    x = sim.p.numpy()["x"].astype(float)
+    cell = np.floor(x / sim.dx).astype(int)
+    hole = (6, 1, 6)
+    keep = ~np.all(cell == hole, axis=1)
+    size = np.array(sim.grid.size)
+    lone = np.array([[0.3, 0.85, 0.4]]) * size
+    x = np.concatenate([x[keep], lone])
+    n = len(x)
+    sim.p.load(dict(x=x, v=np.zeros_like(x), m=np.ones(n), level=np.ones(n, int), flags=np.zeros(n, int)))
+    sim.cells_sort.sort(sim.p)
+    transfer.p2g(sim.p, sim.cells_sort, sim.grid, 1.4, False)
+    classify(sim.grid, 0.2)
+    r = sim.grid.res
+    ct = sim.grid.ctype.to_numpy().reshape(r[2], r[1], r[0]).T
+    cm = sim.grid.cmass.to_numpy().reshape(r[2], r[1], r[0]).T
+    lc = tuple(np.floor(lone[0] / sim.dx).astype(int))
+    assert np.count_nonzero(keep) < len(keep) and cm[hole] == 0.0 and ct[hole] == LIQUID
+    assert cm[lc] > 0 and ct[lc] == AIR

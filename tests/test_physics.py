@@ -129,22 +129,23 @@ def test_a_jittered_nozzle_breaks_the_lattices_symmetry_and_repeats_per_seed():
 
 
 @pytest.mark.parametrize("cfl,advection,transfer", [(1.0, "trapezoid", "flip"), (2.0, "trapezoid", "flip"),
-                                                    (1.0, "leapfrog", "flip"), (2.0, "leapfrog", "apic")])
+                                                    (3.0, "trapezoid", "flip"), (1.0, "leapfrog", "flip"),
+                                                    (3.0, "leapfrog", "flip"), (2.0, "leapfrog", "apic")])
 def test_dam_break_front_matches_reference_and_leads_experiment(cfl, advection, transfer):
-    """At T = 3 the liquid's volume (Σ min(ρ, 1)) has drifted by −0.09 % at CFL 1 and −0.39 % at CFL 2
-    (−1.0 % and −2.4 % before the density correction; CFL 3 still loses 4 %: see `density_correction`).
-    The leapfrog: front within 1.9 / 2.1 / 2.2 % of the reference at CFL 1 / 2 / 3 (trapezoid 2.9 / 3.1 /
-    3.8 %), volume −0.09 % at CFL 1 but −2.1 / −7.1 % at CFL 2 / 3: its thin cells' surface at their own
-    centre leaves the front's spray without pressure support (θ = 1 there: −0.56 / −7.2 %). The leapfrog
-    with APIC (`transfer=apic`): front within 2.7 / 1.9 / 1.9 % at CFL 1 / 2 / 3, volume −0.08 / −0.41 /
-    −5.3 % (the trapezoid with APIC: front 5.7 % ahead at CFL 1, outside the bound)."""
+    """At T = 3 the liquid's volume (Σ min(ρ, 1)) has drifted by −0.09 / −0.32 / −0.65 % at CFL 1 / 2 / 3
+    (issue 15's bound: 1 % at CFL ≤ 3), front within 2.9 / 3.1 / 3.8 % of the reference. Before the
+    classification counted cells with ρ ≥ ½ as liquid (grid._classify) CFL 3 lost 4.1 % (and CFL 5 10.4 %,
+    now 2.1 %): cells along the floor that FLIP's shear left nearly empty became air, p = 0, and the liquid
+    packed into them. The leapfrog: front 1.9 / 2.1 / 2.2 %, volume −0.10 / −0.17 / −0.71 % (was −2.1 / −7.1 %
+    at CFL 2 / 3, the same voids); with APIC (`transfer=apic`) front 2.7 / 1.9 / 1.9 %, volume −0.08 /
+    −0.20 / −0.51 % (the trapezoid with APIC: front 5.7 % ahead at CFL 1, outside the bound)."""
     r = dam_break_front(16, params=SolverParams(cfl=cfl, advection=advection, transfer=transfer))
     e = front_errors(r)
     print("dam break Z", r["Z"], "vs SPH", e["z_ref"], "errors", e["err_ref"], "vs experiment", e["dev_exp"],
           "volume", r["volume_change"])
     assert max(abs(v) for v in e["err_ref"]) <= 0.05
     assert min(e["dev_exp"]) > 0.0  # frictionless solvers run ahead of Martin & Moyce
-    assert abs(r["volume_change"]) <= (0.003 if cfl == 1.0 else 0.012), r["volume_change"]
+    assert abs(r["volume_change"]) <= (0.003 if cfl == 1.0 else 0.01), r["volume_change"]
 
 
 def test_a_standing_wave_sloshes_at_the_linear_theory_period():
