@@ -259,7 +259,8 @@ class SolverParams(Validated):
     flip_alpha: float = param(0.95, 0.0, 1.0, doc="FLIP fraction α of Ando Eq. 16 (0 = PIC)")
     p2g_support: float = param(1.4, 0.5, 2.0, unit="Δx", doc="sharp-kernel support of P2G (Ando Eq. 11)")
     alpha_liquid: float = param(0.2, 0.0, 1.0, lo_open=True,
-                                doc="α_L: liquid-cell mass threshold as a fraction of a full cell (Eq. 15)")
+                                doc="α_L: liquid-cell mass threshold as a fraction of a full cell (Eq. 15); a "
+                                "cell whose density level set reads ρ ≥ ½ is liquid too (grid._classify)")
     gravity: float = param(9.81, 0.0, 1000.0, unit="m/s²", doc="gravity magnitude along -y")
     jitter: float = param(0.0, 0.0, 0.5, unit="d0", doc="random offset of seeded and emitted particles "
                           "(per axis, drawn from --seed)")
