@@ -22,8 +22,8 @@ looked at) and the pile stayed against it, so whether the rope then coiled or fo
 turned on small changes (session 16: the sub-cell film drag, or a κ rule at sheets' medial axes, each made
 seed 0 fold, 0.1–0.3 turns). In 3 cm the walls are 15 mm away and the rope coils with both on. Measured with
 `validation.coil_from_cache` from frame 24 (1 s) to 48 on session 20's code (cells reading ρ ≥ ½ count as
-liquid, grid._classify): seeds 0 / 1 / 2 all circle, Ω = −14.5 / −13.2 / 14.6 rad/s, R = 5.0 mm, U₁ = 65–69 mm/s,
-Ω·R/U₁ = 1.16 / 1.03 / 1.19 over 2.3 / 2.1 / 2.3 turns (the laying point's own speed over U₁, which needs no
+liquid, grid._classify): seeds 0 / 1 / 2 all circle, Ω = −14.5 / −13.2 / 14.6 rad/s, R = 5.0 mm,
+U₁ = 65–69 mm/s, Ω·R/U₁ = 1.16 / 1.03 / 1.19 over 2.3 / 2.1 / 2.3 turns (the laying point's own speed over U₁, which needs no
 centre: 1.07 / 1.13 / 1.14). Session 18's final code: 1.21 / (seed 1 meandered, 1.0 turn) / 1.07; before its last
 round-off changes 1.08 / 1.07 / 1.17; session 17's 1.08 / 0.83 / 1.22. From
 frame 36 the ratio is 1.2–1.5, the coil tightening on its growing pile. Without the film drag

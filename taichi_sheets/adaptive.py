@@ -177,8 +177,8 @@ def _offset(dim: ti.template(), seed, i, k, step):
 @ti.kernel
 def _split(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
            lvl: ti.types.ndarray(), fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(),
-           af: ti.types.ndarray(), n: ti.i32, cnt: ti.types.ndarray(), off: ti.types.ndarray(), d0: ti.f32, L: ti.types.vector(3, ti.f32),
-           seed: ti.i32, step: ti.i32) -> ti.i32:
+           af: ti.types.ndarray(), n: ti.i32, cnt: ti.types.ndarray(), off: ti.types.ndarray(), d0: ti.f32,
+           L: ti.types.vector(3, ti.f32), seed: ti.i32, step: ti.i32) -> ti.i32:
     """Alg. 2's split: child 0 takes the parent's slot, the others go to n + off[i] + k − 1."""
     k_all = 0
     for i in range(n):

@@ -115,7 +115,7 @@ def _classify(cmass: ti.types.ndarray(), rho: ti.types.ndarray(), solid: ti.type
     # Also liquid where the density level set reads ρ ≥ ½ (inside the liquid): a cell that FLIP's
     # shearing particles left nearly empty amid full ones (the 2D dam break's floor row, a few times a
     # second at CFL 3) is not air; as air it took p = 0, the liquid around fell into it and packed to
-    # ρ ≈ 2.5, and Σ min(ρ, 1) lost 4 % by T = 3 (0.4 % with this rule; a lone particle's ρ peaks at ~0.14)
+    # ρ ≈ 2.5, and Σ min(ρ, 1) lost 4 % by T = 3 (0.65 % with this rule; a lone particle's ρ peaks near 0.14)
     for c in cmass:
         t = AIR
         if solid[c] != 0:

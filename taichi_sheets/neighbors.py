@@ -54,11 +54,13 @@ def _exclusive_scan(count: ti.types.ndarray(), start: ti.types.ndarray(), bsum: 
 
 
 @ti.kernel
-def _place(affine: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(),
-           fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(), af: ti.types.ndarray(),
-           x2: ti.types.ndarray(), v2: ti.types.ndarray(), m2: ti.types.ndarray(), lvl2: ti.types.ndarray(),
-           fl2: ti.types.ndarray(), st2: ti.types.ndarray(), ax2: ti.types.ndarray(), af2: ti.types.ndarray(),
-           n: ti.i32, pcell: ti.types.ndarray(), rank: ti.types.ndarray(), start: ti.types.ndarray(), src: ti.types.ndarray(), nc: ti.i32):
+def _place(affine: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
+           lvl: ti.types.ndarray(), fl: ti.types.ndarray(), st: ti.types.ndarray(), ax: ti.types.ndarray(),
+           af: ti.types.ndarray(), x2: ti.types.ndarray(), v2: ti.types.ndarray(), m2: ti.types.ndarray(),
+           lvl2: ti.types.ndarray(), fl2: ti.types.ndarray(), st2: ti.types.ndarray(), ax2: ti.types.ndarray(),
+           af2: ti.types.ndarray(),
+           n: ti.i32, pcell: ti.types.ndarray(), rank: ti.types.ndarray(), start: ti.types.ndarray(),
+           src: ti.types.ndarray(), nc: ti.i32):
     for p in range(n):
         src[start[pcell[p]] + rank[p]] = p
     for c in range(nc):  # insertion sort by old index: cells hold a handful of particles
@@ -122,7 +124,7 @@ class CellSort:
         self._ensure(p.capacity)
         _count(self.dim, p.x, p.flags, DEAD if drop else 0, p.n, 1.0 / self.dx, self.res, self.count, self.pcell, self.rank, self.nc)
         _exclusive_scan(self.count, self.start, self.bsum, self.nc + 1)
-        _place(p.affine, *(p.front[a] for a in ATTRS), *(p.back[a] for a in ATTRS), p.n, self.pcell, self.rank, self.start,
-               self.src, self.nc)
+        _place(p.affine, *(p.front[a] for a in ATTRS), *(p.back[a] for a in ATTRS), p.n, self.pcell, self.rank,
+               self.start, self.src, self.nc)
         p.swap()
         p.n -= dead

@@ -200,9 +200,10 @@ def _p2g(dim: ti.template(), atomic: ti.template(), merged: ti.template(), SC: t
 
 @ti.kernel
 def _p2g_tail(dim: ti.template(), merged: ti.template(), SC: ti.template(), affine: ti.template(),
-              x: ti.types.ndarray(), v: ti.types.ndarray(), af: ti.types.ndarray(), m: ti.types.ndarray(), lvl: ti.types.ndarray(), n0: ti.i32, n: ti.i32, res: ivec3, dx: ti.f32,
-              support: ti.f32, rho_scale: ti.f32, u: ti.types.ndarray(), uw: ti.types.ndarray(),
-              cmass: ti.types.ndarray(), rho: ti.types.ndarray()):
+              x: ti.types.ndarray(), v: ti.types.ndarray(), af: ti.types.ndarray(), m: ti.types.ndarray(),
+              lvl: ti.types.ndarray(), n0: ti.i32, n: ti.i32, res: ivec3, dx: ti.f32, support: ti.f32,
+              rho_scale: ti.f32, u: ti.types.ndarray(), uw: ti.types.ndarray(), cmass: ti.types.ndarray(),
+              rho: ti.types.ndarray()):
     """The particles appended after the sort (sheet insertions, a few hundred): one serial pass
     after both colours, so it races with nothing."""
     ti.loop_config(serialize=True)
