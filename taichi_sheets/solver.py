@@ -61,7 +61,7 @@ def seed_particles(scene: Scene, dx: float, cells, jitter: float, rng) -> tuple[
         return np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0, np.int32)
     x, v, f = np.concatenate(xs), np.concatenate(vs), np.concatenate(fs)
     amp = np.concatenate(amps)
-    if np.all(amp == jitter):
+    if np.all(amp == jitter):  # one draw as before LiquidBody.jitter existed: such runs stay bit-identical
         if jitter > 0:
             x = x + rng.uniform(-jitter * d0, jitter * d0, size=x.shape)
     elif amp.max() > 0:  # bodies with their own jitter (LiquidBody.jitter)
@@ -243,7 +243,7 @@ class Simulation:
         self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
         with self._stage("p2g"):                                       # Eq. 11 (+ Eq. 15 mass)
             transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, level_max=p.level_max,
-                         moved=prm.correction.enabled, n_sorted=n_sorted, affine=prm.transfer == "apic")
+                         moved=prm.correction.enabled, n_sorted=n_sorted, affine=p.affine)
         with self._stage("classify"):
             classify(g, prm.alpha_liquid)                              # Eq. 15
             if self.adaptive is not None:
@@ -285,7 +285,7 @@ class Simulation:
         with self._stage("g2p"):
             transfer.g2p(p, g, prm.flip_alpha,                         # Eq. 16 (PIC-er at a tense surface)
                          prm.surface_tension.flip_alpha_surface if self.tension is not None else None,
-                         affine=prm.transfer == "apic")
+                         affine=p.affine)
         with self._stage("advect"):
             if shift:
                 advection.shift(p, g, g.uw)
