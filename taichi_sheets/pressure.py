@@ -22,7 +22,9 @@ import taichi as ti
 from .funcs import block_total, face_exists, inside, ivec3, lin, ncells, unit, unlin
 from .grid import AIR, LIQUID, SOLID
 from .linsolve import PCG
+from .linsolve import serial
 from .linsolve.multigrid import ActiveRows, row_cell, vcycle
+from .linsolve.serial import stencil64
 
 BLOCK = 1024
 PARALLEL_CELLS = 60_000  # below this a level's loops run serially (CPU)
@@ -279,20 +281,6 @@ def _precond_dot(par: ti.template(), mx: ti.types.ndarray(), z: ti.types.ndarray
     return block_total(part, nb)
 
 
-@ti.func
-def _stencil64(dim: ti.template(), res, diag: ti.template(), wlo: ti.template(), s: ti.template(), c, I):
-    """(A s)_c in f64 for the liquid cell c at I (the matrix in f32, as the V-cycle has it)."""
-    y = ti.cast(diag[c], ti.f64) * s[c]
-    stride = 1
-    for a in ti.static(range(dim)):
-        if I[a] >= 1:
-            y -= ti.cast(wlo[c][a], ti.f64) * s[c - stride]
-        if I[a] + 1 < res[a]:
-            y -= ti.cast(wlo[c + stride][a], ti.f64) * s[c + stride]
-        stride *= res[a]
-    return y
-
-
 @ti.kernel
 def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
                wlo: ti.types.ndarray(), s: ti.types.ndarray(), As: ti.types.ndarray(), nc: ti.i32,
@@ -305,7 +293,7 @@ def _apply_dot(dim: ti.template(), par: ti.template(), res: ivec3, mtype: ti.typ
         for c in range(blk * BLOCK, ti.min(nc, (blk + 1) * BLOCK)):
             y = ti.cast(0.0, ti.f64)
             if mtype[c] == LIQUID:
-                y = _stencil64(dim, res, diag, wlo, s, c, unlin(dim, c, res))
+                y = stencil64(dim, res, diag, wlo, s, c, unlin(dim, c, res))
             As[c] = y
             acc += s[c] * y
         part[blk] = acc
@@ -344,7 +332,7 @@ def _apply_dot_rows(dim: ti.template(), par: ti.template(), res: ivec3, mtype: t
             c = row * res[0] + i
             y = ti.cast(0.0, ti.f64)
             if mtype[c] == LIQUID:
-                y = _stencil64(dim, res, diag, wlo, s, c, I)
+                y = stencil64(dim, res, diag, wlo, s, c, I)
             As[c] = y
             acc += s[c] * y
         part[k] = acc
@@ -355,6 +343,7 @@ class PressureSolver:
     def __init__(self, grid, params, atomic_backend: bool = False):
         self.grid, self.params = grid, params
         self.atomic_backend = atomic_backend
+        self.one_launch = True  # small grids: the whole CG in one kernel (linsolve/serial.py); False: PCG's loop
         self.theta_thin = 1.0  # θ of a liquid cell reading ρ ≤ ½ (`_theta`); the solver sets it per `advection`
         self.dim = grid.dim
         nc = grid.nc
@@ -543,6 +532,8 @@ class PressureSolver:
             rows, nrow, res = self.rows.rows, self.rows.n[0], g.res3
             part = self.part_rows
             parr = self._par_rows(0)
+            if not parr and self.one_launch:  # every loop serial (the V-cycle's levels too: the same threshold)
+                return serial.pcg(self.dim, self.cycle(), cg, res, nrow, nc, tol_abs, self.params.max_iters)
 
             def precond(r, r32, z):
                 self._vcycle()

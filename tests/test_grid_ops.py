@@ -104,6 +104,28 @@ def test_multigrid_iterations_grow_slowly_with_resolution():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+def test_the_one_launch_pressure_solve_is_the_python_loops_bit_for_bit(dim):
+    """On a small grid the whole multigrid-preconditioned CG runs in one kernel (linsolve/serial.py) instead
+    of five launches per iteration from cg.PCG's Python loop; a dam break stepped both ways ends with the
+    same particles bit for bit (both solves a substep: the projection and the density correction's), so
+    the one-launch path changes only the cost. The pressure (f64) agrees to 1e-12: the kernel's α and β
+    are divided under LLVM's fast math (1-ulp differences), the Python loop's in IEEE. Sensitive: β × (1 +
+    10⁻⁶) in the kernel already changes the particles (tried)."""
+    runs = []
+    for one_launch in (True, False):
+        scene = load_scene("dam-break", dim, {"length": "3.0"})
+        sim = Simulation(scene, SolverParams(), res=48 if dim == 2 else 18)
+        sim.pressure.one_launch = one_launch
+        sim.step(0.15)
+        assert sim.pressure.last["iters"] > 0
+        d = sim.p.numpy()
+        runs.append((d["x"], d["v"], sim.pressure.q.to_numpy()))
+    (x1, v1, q1), (x2, v2, q2) = runs
+    assert x1.shape == x2.shape and np.array_equal(x1, x2) and np.array_equal(v1, v2)
+    assert np.abs(q1 - q2).max() <= 1e-12 * np.abs(q2).max(), np.abs(q1 - q2).max() / np.abs(q2).max()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_particle_density_reads_one_inside_and_half_at_a_flat_surface(dim):
     from taichi_sheets.density import Density
     scene = load_scene("hydrostatic", dim)  # half-full tank: a flat free surface at y = depth
