@@ -5,9 +5,8 @@ import taichi as ti
 from .funcs import ivec3, unit
 
 
-@ti.kernel
-def _extrapolate_once(dim: ti.template(), u: ti.types.ndarray(), vin: ti.types.ndarray(),
-                      vout: ti.types.ndarray(), res: ivec3):
+@ti.func
+def _once(dim: ti.template(), u: ti.template(), vin: ti.template(), vout: ti.template(), res):
     # Only invalid faces are written and only valid ones read, so the update can be in place.
     for I in ti.grouped(u):
         for a in ti.static(range(dim)):
@@ -29,7 +28,19 @@ def _extrapolate_once(dim: ti.template(), u: ti.types.ndarray(), vin: ti.types.n
                     vout[I][a] = 1
 
 
+@ti.kernel
+def _extrapolate(dim: ti.template(), layers: ti.template(), u: ti.types.ndarray(), v0: ti.types.ndarray(),
+                 v1: ti.types.ndarray(), res: ivec3):
+    """`layers` passes in one launch (each a loop of its own, so each sees the last one's valid faces),
+    the valid flags ping-ponging between v0 and v1."""
+    for k in ti.static(range(layers)):
+        if ti.static(k % 2 == 0):
+            _once(dim, u, v0, v1, res)
+        else:
+            _once(dim, u, v1, v0, res)
+
+
 def extrapolate(grid, layers: int) -> None:
-    for _ in range(layers):
-        _extrapolate_once(grid.dim, grid.u, grid.valid, grid.valid2, grid.res3)
+    _extrapolate(grid.dim, int(layers), grid.u, grid.valid, grid.valid2, grid.res3)
+    if layers % 2 == 1:
         grid.valid, grid.valid2 = grid.valid2, grid.valid

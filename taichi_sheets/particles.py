@@ -43,16 +43,18 @@ def _copy_in(x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray()
 
 
 @ti.kernel
-def _speed_stats(v: ti.types.ndarray(), n: ti.i32, out: ti.types.ndarray()):
-    """out[0] = max |v|, out[1] = number of non-finite velocities (NaN fails every comparison)."""
-    out[0] = 0.0
-    out[1] = 0.0
+def _speed_stats(v: ti.types.ndarray(), n: ti.i32) -> ti.types.vector(2, ti.f32):
+    """(max |v|, the number of non-finite velocities) (NaN fails every comparison); returned, not
+    read back from an array (a read-back is one more launch)."""
+    vmax = 0.0
+    bad = 0.0
     for p in range(n):
         s = v[p].norm()
         if not (s < 1e30):
-            out[1] += 1.0
+            bad += 1.0
         else:
-            ti.atomic_max(out[0], s)
+            ti.atomic_max(vmax, s)
+    return ti.Vector([vmax, bad])
 
 
 @ti.kernel
@@ -82,7 +84,6 @@ class Particles:
         self.level_max = 1  # largest level ever added (kernels for unit particles only where it is 1)
         self.affine = False  # C_p in use (`transfer=apic`): the sort moves it and checkpoints keep it
         self._alloc(max(16, capacity))
-        self._stats = ti.ndarray(ti.f32, 2)
 
     def _make(self, cap):
         d = self.dim
@@ -154,8 +155,7 @@ class Particles:
     def speed_stats(self) -> tuple[float, int]:
         if self.n == 0:
             return 0.0, 0
-        _speed_stats(self.v, self.n, self._stats)
-        s = self._stats.to_numpy()
+        s = _speed_stats(self.v, self.n)
         return float(s[0]), int(s[1])
 
     def total_mass(self) -> float:

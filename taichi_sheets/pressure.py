@@ -65,8 +65,10 @@ def _open(dim: ti.template(), ctype: ti.template(), I, a: ti.template(), res):
 def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarray(), w: ti.types.ndarray(),
               u: ti.types.ndarray(), res: ivec3, theta_min: ti.f32, theta_thin: ti.f32, target: ti.f32,
               kappa: ti.types.ndarray(), jump: ti.f32, mtype: ti.types.ndarray(), diag: ti.types.ndarray(),
-              wlo: ti.types.ndarray(), b: ti.types.ndarray(), umax: ti.types.ndarray()):
-    umax[0] = 0.0
+              wlo: ti.types.ndarray(), b: ti.types.ndarray()) -> ti.f32:
+    """A and b on the finest level; returns max|u*| on the faces that touch liquid (a return, not an
+    array to read back: a read-back is one more launch)."""
+    umax = 0.0
     for c in range(ncells(dim, res)):
         I = unlin(dim, c, res)
         t = ctype[c]
@@ -96,7 +98,7 @@ def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarr
                     if _open(dim, ctype, F, a, res):
                         flux = w[F][a] * u[F][a]
                         bb += ti.cast(flux if side == 0 else -flux, ti.f64)
-                        ti.atomic_max(umax[0], ti.abs(u[F][a]))
+                        ti.atomic_max(umax, ti.abs(u[F][a]))
             bb += ti.cast(target, ti.f64)
         m = t
         if t == LIQUID and d <= 0.0:
@@ -105,6 +107,7 @@ def _assemble(dim: ti.template(), ctype: ti.types.ndarray(), rho: ti.types.ndarr
         diag[c] = d if m == LIQUID else 0.0
         wlo[c] = wl
         b[c] = bb if m == LIQUID else 0.0
+    return umax
 
 
 @ti.kernel
@@ -369,7 +372,6 @@ class PressureSolver:
         self.q = self.cg.q                       # pressure unknown q = p·dt/(ρΔx), m/s
         self.b = self.cg.b
         self.part = ti.ndarray(ti.f64, total // BLOCK + 2)
-        self._umax = ti.ndarray(ti.f32, 1)
         self.kappa = ti.ndarray(ti.f32, nc)      # interface curvature at cell centres (1/m), surface tension
         self.kappa.fill(0.0)
         self.jump = 0.0                          # σ·dt/(ρΔx): q_Γ = jump·κ (0: no surface tension)
@@ -444,9 +446,9 @@ class PressureSolver:
         touching liquid. `jump`: the tension jump's coefficient (default self.jump)."""
         g = self.grid
         self._levels_current = False
-        _assemble(self.dim, g.ctype, g.rho, g.w, g.u, g.res3, self.params.theta_min, self.theta_thin,
-                  target * g.dx, self.kappa, self.jump if jump is None else jump, self.mtype, self.diag, self.wlo, self.b, self._umax)
-        return float(self._umax.to_numpy()[0])
+        return float(_assemble(self.dim, g.ctype, g.rho, g.w, g.u, g.res3, self.params.theta_min, self.theta_thin,
+                               target * g.dx, self.kappa, self.jump if jump is None else jump, self.mtype, self.diag,
+                               self.wlo, self.b))
 
     def project(self, dt: float, control: bool = True, tension: bool = True) -> dict:
         """Make u divergence-free in the liquid; `control=False`: without the volume controller's

@@ -346,24 +346,31 @@ def _mg_tail2(dim: ti.template(), gs: ti.template(), nu: ti.template(), nh: ti.i
 
 
 @ti.kernel
-def _collect_rows(off: ti.i32, nrows: ti.i32, nx: ti.i32, mtype: ti.types.ndarray(), rows: ti.types.ndarray(),
-                  ext: ti.types.ndarray(), roff: ti.i32, count: ti.types.ndarray(), level: ti.i32):
-    """List, in order, the x-rows of one level that hold an unknown, each with the x-range from its
-    first to its last unknown (serial: a few thousand rows)."""
-    count[level] = 0
-    ti.loop_config(serialize=True)
-    for row in range(nrows):
-        lo, hi = nx, 0
-        for i in range(nx):
-            if mtype[off + row * nx + i] == LIQUID:
-                lo = ti.min(lo, i)
-                hi = i + 1
-        if hi > 0:
-            j = count[level]
-            rows[roff + j] = row
-            ext[roff + j, 0] = lo
-            ext[roff + j, 1] = hi
-            count[level] = j + 1
+def _collect_rows(nl: ti.i32, geo: ti.types.ndarray(), mtype: ti.types.ndarray(), rows: ti.types.ndarray(),
+                  ext: ti.types.ndarray(), count: ti.types.ndarray(), x: ti.types.ndarray(), r: ti.types.ndarray()):
+    """List, in order, each level's x-rows that hold an unknown, each with the x-range from its first
+    to its last unknown (one thread per level, serial within: a few thousand rows); and clear the
+    V-cycle's x and r. One launch for every level (a launch costs more than a small level's rows)."""
+    for i in range(x.shape[0]):
+        x[i] = 0.0
+    for i in range(r.shape[0]):
+        r[i] = 0.0
+    ti.loop_config(block_dim=1)
+    for level in range(nl):
+        off, nx, nrows, roff = geo[level, 0], geo[level, 1], geo[level, 2] * geo[level, 3], geo[level, 4]
+        n = 0
+        for row in range(nrows):
+            lo, hi = nx, 0
+            for i in range(nx):
+                if mtype[off + row * nx + i] == LIQUID:
+                    lo = ti.min(lo, i)
+                    hi = i + 1
+            if hi > 0:
+                rows[roff + n] = row
+                ext[roff + n, 0] = lo
+                ext[roff + n, 1] = hi
+                n += 1
+        count[level] = n
 
 
 class ActiveRows:
@@ -393,12 +400,8 @@ class ActiveRows:
         self._hier = None
 
     def build(self, mtype, x, r) -> None:
-        for l, (off, res) in enumerate(self.levels):
-            _collect_rows(off, int(res[1]) * int(res[2]), int(res[0]), mtype, self.rows, self.ext, self.offs[l],
-                          self.count, l)
+        _collect_rows(len(self.levels), self.geo, mtype, self.rows, self.ext, self.count, x, r)
         self.n = [int(v) for v in self.count.to_numpy()]
-        x.fill(0.0)
-        r.fill(0.0)
 
     def cells(self, level: int) -> int:
         """The cells a pass over `level` (an index into `levels`) visits: its active rows in full."""
