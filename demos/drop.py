@@ -1,5 +1,11 @@
 """A drop falls into a pool: the seed of the crown splash; the pool then settles (leapfrog time
-integration, `SolverParams.advection`: the default trapezoid adds energy to its sloshing)."""
+integration, `SolverParams.advection`: the default trapezoid adds energy to its sloshing).
+
+Water in a 10 cm tank needs no viscous solve: over the scene's second, momentum diffuses √(νT) = 1 mm, under
+a cell at the default res 64 (1.56 mm; ν·T/Δx² = 0.41, above the auto criterion's 0.1, so the scene says so).
+Measured at res 64, 0.25 s (the splash; session 21): the surfaces with and without the solve lie 0.076 Δx apart
+on average, two seeds with it 0.063 Δx; the kinetic energy differs by at most 0.5 % (seeds: 0.7 %); a substep
+takes 1.46× as long with it (the split step projects twice). At res 32 (ν·T/Δx² = 0.10): 0.115 vs 0.088 Δx."""
 from taichi_sheets.scene import LiquidBody, Scene
 from taichi_sheets.shapes import Box, Sphere
 
@@ -22,5 +28,5 @@ def build(dim: int = 3, size: float = 0.1, pool_depth: float = 0.3, radius: floa
                  camera=dict(tank="glass"),
                  # the pool must come to rest after the splash: the trapezoid kept it sloshing to the lid for
                  # seconds (res 32, 4 s: RMS speed 0.10 m/s, liquid at the lid), the leapfrog lets it settle
-                 # (0.026 m/s, top 1 cm above the pool; surface 5x smoother)
-                 solver={"advection": "leapfrog"})
+                 # (0.026 m/s, top 1 cm above the pool; surface 5x smoother); no viscous solve (docstring)
+                 solver={"advection": "leapfrog", "viscosity.enabled": "false"})

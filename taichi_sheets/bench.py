@@ -46,13 +46,25 @@ def _profiled_substeps(sim, dt: float, n: int) -> tuple[list, list]:
     return totals, rows
 
 
-def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
+def dam_break(out: Path, quick: bool, arch: str, peers: bool = False, dim: int = 2) -> dict:
+    """Speed against front error of the dam break (2D, or the 3D slab 0.5a deep of `dam_break_front`), with
+    `peers` SPlisHSPlasH's DFSPH on the same case; `dam_break.json` (3D: `dam_break_3d.json`) and a plot."""
     from .validation import dam_break_front, front_errors
-    levels = (8, 16) if quick else (8, 16, 24, 32)
-    dam_break_front(8, T_values=(0.5,))  # compile every kernel before timing
+    if dim not in (2, 3):
+        raise ValueError(f"--dim {dim}: valid values 2, 3")
+    if dim == 2:
+        levels = (8, 16) if quick else (8, 16, 24, 32)
+        sph_levels = (20, 30) if quick else (20, 30, 40, 50)
+    else:  # 0.5a deep: 4 cells per a is a slab 2 cells deep
+        levels = (4, 8) if quick else (4, 8, 12)
+        sph_levels = (20, 30) if quick else (20, 30, 40)
+    tag = "" if dim == 2 else "_3d"
+    # compile every kernel before timing: the whole run (to T = 0.5 only, the 3D slab's first row compiled the
+    # splash's kernels inside its timing: 1.28 s where a warm run takes 0.23)
+    dam_break_front(levels[0], dim=dim)
     rows = []
     for n in levels:
-        r = dam_break_front(n)
+        r = dam_break_front(n, dim=dim)
         e = front_errors(r)
         rows.append(dict(cells_per_a=n, particles=r["particles"], cells=r["cells"], wall_s=r["wall_s"],
                          sim_s=r["sim_s"], substeps=r["substeps"],
@@ -60,7 +72,7 @@ def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
                          particle_substeps_per_s=r["particles"] * r["substeps"] / r["wall_s"],
                          T=r["T"], Z=r["Z"], err_ref=e["err_ref"], dev_exp=e["dev_exp"],
                          max_abs_err_ref=max(abs(v) for v in e["err_ref"])))
-    res = {"benchmark": "dam_break_2d", "machine": _machine(arch), "rows": rows,
+    res = {"benchmark": f"dam_break_{dim}d", "machine": _machine(arch), "rows": rows,
            "reference": "taichi_sheets/reference/dam_break_sph_reference.csv (PySPH EDAC); experiment: Martin & Moyce 1952"}
     peer_rows = []
     if peers:  # the same nondimensional dam break with SPlisHSPlasH's DFSPH, in a subprocess (peers.py)
@@ -70,8 +82,8 @@ def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
             print(f"--peers: {SPLISHSPLASH} skipped: {why}")
             res["peers"] = [dict(solver=SPLISHSPLASH, skipped=why, rows=[])]
         else:
-            for n in ((20, 30) if quick else (20, 30, 40, 50)):
-                r = dam_break_splishsplash(n)
+            for n in sph_levels:
+                r = dam_break_splishsplash(n, dim=dim)
                 e = front_errors(r)
                 sim_s = r["T"][-1] / math.sqrt(2 * 9.81 / 0.146)
                 peer_rows.append(dict(particles_per_a=n, particles=r["particles"], wall_s=r["wall_s"], sim_s=sim_s,
@@ -79,7 +91,8 @@ def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
                                       err_ref=e["err_ref"], dev_exp=e["dev_exp"],
                                       max_abs_err_ref=max(abs(v) for v in e["err_ref"])))
             res["peers"] = [dict(solver=SPLISHSPLASH, rows=peer_rows)]
-    print(f"\n2D dam break (a × 2a column, 5a tank), front Z = x/a at T = t·sqrt(2g/a); backend {arch}")
+    print(f"\n{dim}D dam break (a × 2a column, 5a tank{'' if dim == 2 else ', a slab 0.5a deep'}), front Z = x/a at "
+          f"T = t·sqrt(2g/a); backend {arch}")
     print(f"{'cells/a':>7} {'particles':>9} {'wall s/sim s':>12} {'p-substeps/s':>12}  "
           f"{'err vs SPH at T=1,2,3':>24}  {'vs Martin&Moyce T=1,2,3':>26}")
     for r in rows:
@@ -96,7 +109,7 @@ def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
     if peer_rows:
         print(f"(DFSPHn: {res['peers'][0]['solver']} at n particles across a, T ≈ 1, 2, 3 at its first step past each)")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "dam_break.json").write_text(json.dumps(res, indent=2) + "\n")
+    (out / f"dam_break{tag}.json").write_text(json.dumps(res, indent=2) + "\n")
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -114,13 +127,13 @@ def dam_break(out: Path, quick: bool, arch: str, peers: bool = False) -> dict:
             ax.legend(fontsize=8)
         ax.set_xlabel("wall seconds per simulated second")
         ax.set_ylabel("max front error vs SPH reference, T∈[1,3] (%)")
-        ax.set_title(f"2D dam break, taichi-sheets {__version__} ({arch})")
+        ax.set_title(f"{dim}D dam break, taichi-sheets {__version__} ({arch})")
         fig.tight_layout()
-        fig.savefig(out / "dam_break.png", dpi=120)
-        print(f"plot: {out / 'dam_break.png'}")
+        fig.savefig(out / f"dam_break{tag}.png", dpi=120)
+        print(f"plot: {out / f'dam_break{tag}.png'}")
     except ImportError:
         print("(install the `bench` extra, matplotlib, for the plot)")
-    print(f"results: {out / 'dam_break.json'}")
+    print(f"results: {out / f'dam_break{tag}.json'}")
     return res
 
 
@@ -483,7 +496,7 @@ def main(args) -> None:
     arch = backend.init(args.arch)
     out = Path(args.out)
     if args.what == "dam-break":
-        dam_break(out, args.quick, arch, peers=args.peers)
+        dam_break(out, args.quick, arch, peers=args.peers, dim=args.dim)
     elif args.what == "render":
         render(out, arch, (24, 32) if args.quick else (24, 32, 48))
     elif args.what == "sheets":

@@ -91,6 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--frames", type=int, default=20, help="sheets: frames per configuration; adaptive: frames before the timed substeps")
     b.add_argument("--rev", default="HEAD", help="compare: the git revision to run against this tree")
     b.add_argument("--substeps", type=int, default=16, help="compare: substeps per version")
+    b.add_argument("--dim", type=int, default=2, choices=(2, 3), help="dam-break: 2D, or the 3D slab 0.5a deep")
     b.add_argument("--arch", default="cpu")
     b.add_argument("--out", default="benchmarks/results")
     v = sub.add_parser("validate", help="every validation case at 3+ resolutions: error against a known answer, "

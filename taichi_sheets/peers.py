@@ -1,5 +1,6 @@
 """Established solvers run beside taichi-sheets on the same case (issue 13): SPlisHSPlasH's DFSPH
-(Bender & Koschier 2015) on the nondimensional 2D dam break, in a subprocess.
+(Bender & Koschier 2015) on the nondimensional dam break (2D, or in 3D the slab `slab`·a deep between
+two walls, as `validation.dam_break_front(dim=3)` has it), in a subprocess.
 
 Install with `pip install -e ".[peers]"` (pysplishsplash 2.19). Its Linux wheel bundles its own
 libGLdispatch, and where the system's libGLX loads too the import segfaults; preloading the system's
@@ -53,12 +54,16 @@ def splishsplash_unavailable() -> str | None:
 
 
 def dam_break_splishsplash(particles_per_a: int, T_values=(1.0, 2.0, 3.0), a: float = 0.146, length: float = 5.0,
-                           height: float = 2.2, timeout: float = 1800.0) -> dict:
+                           height: float = 2.2, timeout: float = 1800.0, dim: int = 2, slab: float = 0.5) -> dict:
     """The dam break of `validation.dam_break_front` (column a × 2a, tank length·a × height·a, g = 9.81)
     with DFSPH at `particles_per_a` particles across a; returns the front Z = x_front/a at the
-    dimensionless times T = t·√(2g/a) (the first step at or past each) and the wall time of the steps."""
+    dimensionless times T = t·√(2g/a) (the first step at or past each) and the wall time of the steps.
+    `dim` = 3: the column is `slab`·a deep between walls that stand 3 radii off it, like the others."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim = {dim}: valid values 2, 3")
     with tempfile.TemporaryDirectory(prefix="taichi-sheets-sph-") as tmp:
-        job = dict(n=int(particles_per_a), T=list(T_values), a=a, length=length, height=height, dir=tmp)
+        job = dict(n=int(particles_per_a), T=list(T_values), a=a, length=length, height=height, dir=tmp,
+                   depth=slab * a if dim == 3 else None)
         r = subprocess.run([sys.executable, "-m", "taichi_sheets.peers", json.dumps(job)], env=_env(),
                            capture_output=True, text=True, timeout=timeout)
         lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
@@ -82,7 +87,10 @@ def _run_job(job: dict) -> dict:  # in the subprocess
     (d / "box.obj").write_text(_BOX)
     ts = math.sqrt(2 * 9.81 / a)
     Ts = sorted(job["T"])
-    scene = {"Configuration": {"pause": False, "sim2D": True, "particleRadius": r, "simulationMethod": 4,
+    D = job.get("depth")  # 3D: the liquid's depth; the box is 2 gaps deeper
+    zs = (0.5 * (D + 2 * gap), D + 2 * gap, math.ceil((D + 2 * gap) / (2 * r))) if D else (0, 1, 1)
+    block_z = (gap, gap + D) if D else (-0.5, 0.5)
+    scene = {"Configuration": {"pause": False, "sim2D": D is None, "particleRadius": r, "simulationMethod": 4,
                                "gravitation": [0, -9.81, 0], "cflMethod": 1, "cflFactor": 1,
                                "cflMaxTimeStepSize": 0.005, "boundaryHandlingMethod": 2,
                                "stopAt": Ts[-1] / ts + 1e-6, "enablePartioExport": False,
@@ -90,11 +98,11 @@ def _run_job(job: dict) -> dict:  # in the subprocess
                                "DFSPH": {"minIterations": 2, "maxIterations": 100, "maxError": 0.01,
                                          "maxIterationsV": 100, "maxErrorV": 0.1, "enableDivergenceSolver": True}},
              "Materials": [{"id": "Fluid", "density0": 1000, "viscosityMethod": 0}],
-             "RigidBodies": [{"geometryFile": str(d / "box.obj"), "translation": [0.5 * L * a, 0.5 * H * a, 0],
-                              "rotationAxis": [1, 0, 0], "rotationAngle": 0, "scale": [L * a, H * a, 1],
+             "RigidBodies": [{"geometryFile": str(d / "box.obj"), "translation": [0.5 * L * a, 0.5 * H * a, zs[0]],
+                              "rotationAxis": [1, 0, 0], "rotationAngle": 0, "scale": [L * a, H * a, zs[1]],
                               "isDynamic": False, "isWall": True, "mapInvert": True, "mapThickness": 0.0,
-                              "mapResolution": [math.ceil(L * a / (2 * r)), math.ceil(H * a / (2 * r)), 1]}],
-             "FluidBlocks": [{"denseMode": 0, "start": [gap, gap, -0.5], "end": [gap + a, gap + 2 * a, 0.5],
+                              "mapResolution": [math.ceil(L * a / (2 * r)), math.ceil(H * a / (2 * r)), zs[2]]}],
+             "FluidBlocks": [{"denseMode": 0, "start": [gap, gap, block_z[0]], "end": [gap + a, gap + 2 * a, block_z[1]],
                               "translation": [0, 0, 0], "scale": [1, 1, 1]}]}
     (d / "scene.json").write_text(json.dumps(scene))
     base = sph.Exec.SimulatorBase()

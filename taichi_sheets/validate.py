@@ -82,18 +82,21 @@ def _dam_break(dim):
     return run
 
 
-def _dam_break_splishsplash(n):
+def _dam_break_splishsplash(n, dim=2):
     from .peers import dam_break_splishsplash
     from .validation import front_errors
-    r = dam_break_splishsplash(n, T_values=(1.0, 2.0, 3.0))
+    r = dam_break_splishsplash(n, T_values=(1.0, 2.0, 3.0), dim=dim)
     e = front_errors(r)
     return max(abs(v) for v in e["err_ref"]), {"Z": r["Z"], "err_ref": e["err_ref"], "dev_exp": e["dev_exp"],
                                                "particles": r["particles"], "steps": r["steps"],
                                                "step_wall_s": r["wall_s"]}
 
 
-def _peer_sph():
+def _peer_sph(dim=2):
     from .peers import SPLISHSPLASH, splishsplash_unavailable
+    if dim == 3:  # the slab 0.5a deep: 40 per a is 64 k particles, ~1 min of DFSPH here
+        return (SPLISHSPLASH, splishsplash_unavailable, lambda n: _dam_break_splishsplash(n, 3), "particles per a",
+                (20, 30, 40), ())
     return (SPLISHSPLASH, splishsplash_unavailable, _dam_break_splishsplash, "particles per a", (20, 30, 40, 50),
             (20, 30, 50))
 
@@ -175,7 +178,7 @@ CASES = [
          "PySPH EDAC (taichi_sheets/reference/dam_break_sph_reference.csv); Martin & Moyce 1952 beside it",
          "cells per a", (8, 16, 24, 32), (8, 12, 16), _dam_break(2), peer=_peer_sph()),
     Case("dam_break_3d", "as dam_break_2d, a 3D slab 0.5a deep", "the same PySPH front", "cells per a",
-         (4, 6, 8), (), _dam_break(3)),
+         (4, 6, 8), (), _dam_break(3), peer=_peer_sph(3)),
     Case("sheet_coverage", "1 − coverage of a free stretching sheet at t = 0.26 s (area ×6.4), with insertion",
          "an unbroken sheet (coverage 1); plain FLIP beside it", "cells across",
          (24, 32, 48), (24, 32, 48), _sheet(True), "sheets", peer=_PLAIN_FLIP),

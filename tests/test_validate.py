@@ -65,3 +65,19 @@ def test_the_dam_break_runs_beside_splishsplash_or_says_why_not():
     from taichi_sheets.validation import front_errors
     err = max(abs(v) for v in front_errors(r)["err_ref"])
     assert 0.1 < err < 0.35, err  # measured 0.22 at 20 particles per a (its front lags early), 0.04 at 50
+
+
+@pytest.mark.slow
+def test_the_3d_dam_break_runs_beside_splishsplash():
+    """The peer's 3D slab (0.5a deep between walls 3 radii off the liquid, as the 2D case's): 20 particles
+    per a fill 20 × 40 × 10 minus the gaps' rounding; its front lags as the 2D one does at that resolution
+    (measured −17 % at T = 1 and 2, −14 % at 3; 40 per a: see benchmarks/README.md)."""
+    from taichi_sheets import peers
+    why = peers.splishsplash_unavailable()
+    if why:
+        pytest.skip(f"SPlisHSPlasH cannot run here: {why}")
+    r = peers.dam_break_splishsplash(20, dim=3)
+    assert 6000 <= r["particles"] <= 8000 and len(r["Z"]) == 3
+    from taichi_sheets.validation import front_errors
+    err = front_errors(r)["err_ref"]
+    assert all(-0.3 < v < 0.0 for v in err), err
