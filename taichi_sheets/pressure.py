@@ -23,8 +23,8 @@ from .funcs import block_total, face_exists, inside, ivec3, lin, ncells, unit, u
 from .grid import AIR, LIQUID, SOLID
 from .linsolve import PCG
 from .linsolve import serial
-from .linsolve.multigrid import ActiveRows, row_cell, vcycle
-from .linsolve.serial import stencil64
+from .linsolve.multigrid import ActiveRows, vcycle
+from .linsolve.serial import apply_row, precond_row, stencil64
 
 BLOCK = 1024
 PARALLEL_CELLS = 60_000  # below this a level's loops run serially (CPU)
@@ -310,13 +310,7 @@ def _precond_dot_rows(dim: ti.template(), par: ti.template(), res: ivec3, mx: ti
     """`_precond_dot` on the listed x-rows (partial sums per row, then in row order: deterministic)."""
     ti.loop_config(serialize=not par)
     for k in range(nrow):
-        base = rows[k] * res[0]
-        s = ti.cast(0.0, ti.f64)
-        for i in range(res[0]):
-            c = base + i
-            z[c] = ti.cast(mx[c], ti.f64)
-            s += r[c] * z[c]
-        part[k] = s
+        part[k] = precond_row(res, mx, z, r, rows[k])
     return block_total(part, nrow)
 
 
@@ -327,18 +321,7 @@ def _apply_dot_rows(dim: ti.template(), par: ti.template(), res: ivec3, mtype: t
     """`_apply_dot` on the listed x-rows, the cell coordinates from the row (no divisions)."""
     ti.loop_config(serialize=not par)
     for k in range(nrow):
-        row = rows[k]
-        I = row_cell(dim, res, row)
-        acc = ti.cast(0.0, ti.f64)
-        for i in range(res[0]):
-            I[0] = i
-            c = row * res[0] + i
-            y = ti.cast(0.0, ti.f64)
-            if mtype[c] == LIQUID:
-                y = stencil64(dim, res, diag, wlo, s, c, I)
-            As[c] = y
-            acc += s[c] * y
-        part[k] = acc
+        part[k] = apply_row(dim, res, mtype, diag, wlo, s, As, rows[k])
     return block_total(part, nrow)
 
 

@@ -13,6 +13,7 @@ level would run serially.
 import taichi as ti
 
 from ..funcs import ivec3
+from .cg import _step_at
 from .multigrid import LIQUID, _tail, row_cell
 
 
@@ -31,42 +32,54 @@ def stencil64(dim: ti.template(), res, diag: ti.template(), wlo: ti.template(), 
 
 
 @ti.func
-def _precond(dim: ti.template(), gs: ti.template(), nu: ti.template(), nx, hier: ti.template(), geo: ti.template(),
+def precond_row(res, mx: ti.template(), z: ti.template(), r: ti.template(), row):
+    """z ← the V-cycle's f32 result in f64 along one x-row; returns the row's share of r·z."""
+    acc = ti.cast(0.0, ti.f64)
+    for i in range(res[0]):
+        c = row * res[0] + i
+        z[c] = ti.cast(mx[c], ti.f64)
+        acc += r[c] * z[c]
+    return acc
+
+
+@ti.func
+def apply_row(dim: ti.template(), res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(),
+              s: ti.template(), As: ti.template(), row):
+    """As ← A s along one x-row (the coordinates from the row: no divisions); returns its share of s·As."""
+    I = row_cell(dim, res, row)
+    acc = ti.cast(0.0, ti.f64)
+    for i in range(res[0]):
+        I[0] = i
+        c = row * res[0] + i
+        y = ti.cast(0.0, ti.f64)
+        if mtype[c] == LIQUID:
+            y = stencil64(dim, res, diag, wlo, s, c, I)
+        As[c] = y
+        acc += s[c] * y
+    return acc
+
+
+@ti.func
+def _precond(dim: ti.template(), gs: ti.template(), nu: ti.template(), res, hier: ti.template(), geo: ti.template(),
              rows: ti.template(), ext: ti.template(), count: ti.template(), mtype: ti.template(), diag: ti.template(),
              wlo: ti.template(), mx: ti.template(), mb: ti.template(), mr: ti.template(), omega, scale, coarse_sweeps,
              r: ti.template(), z: ti.template(), nrow):
-    """z ← M⁻¹r (one V-cycle of mb, r's f32 copy), return r·z (per-row sums, added in row order)."""
+    """z ← M⁻¹r (one V-cycle of mb, r's f32 copy), return r·z (the rows' shares added in row order, as
+    `block_total` adds `_precond_dot_rows`' partial sums)."""
     _tail(dim, gs, nu, 0, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega, scale, coarse_sweeps)
     tot = ti.cast(0.0, ti.f64)
     for k in range(nrow):
-        base = rows[k] * nx
-        acc = ti.cast(0.0, ti.f64)
-        for i in range(nx):
-            c = base + i
-            z[c] = ti.cast(mx[c], ti.f64)
-            acc += r[c] * z[c]
-        tot += acc
+        tot += precond_row(res, mx, z, r, rows[k])
     return tot
 
 
 @ti.func
 def _apply(dim: ti.template(), res, mtype: ti.template(), diag: ti.template(), wlo: ti.template(), s: ti.template(),
            As: ti.template(), rows: ti.template(), nrow):
-    """As ← A s on the listed rows, return s·As (per-row sums, added in row order)."""
+    """As ← A s on the listed rows, return s·As (the rows' shares added in row order)."""
     tot = ti.cast(0.0, ti.f64)
     for k in range(nrow):
-        row = rows[k]
-        I = row_cell(dim, res, row)
-        acc = ti.cast(0.0, ti.f64)
-        for i in range(res[0]):
-            I[0] = i
-            c = row * res[0] + i
-            y = ti.cast(0.0, ti.f64)
-            if mtype[c] == LIQUID:
-                y = stencil64(dim, res, diag, wlo, s, c, I)
-            As[c] = y
-            acc += s[c] * y
-        tot += acc
+        tot += apply_row(dim, res, mtype, diag, wlo, s, As, rows[k])
     return tot
 
 
@@ -94,7 +107,7 @@ def _pcg(dim: ti.template(), gs: ti.template(), nu: ti.template(), res: ivec3, m
             rmax = ti.max(rmax, ti.abs(b[c]))
         it = 0
         if not rmax <= tol_abs:
-            rho = _precond(dim, gs, nu, nx, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega, scale,
+            rho = _precond(dim, gs, nu, res, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega, scale,
                            coarse_sweeps, r, z, nrow)
             for k in range(n):
                 c = rows[k // nx] * nx + k % nx
@@ -107,14 +120,10 @@ def _pcg(dim: ti.template(), gs: ti.template(), nu: ti.template(), res: ivec3, m
                 alpha = rho / sAs
                 rmax = 0.0
                 for k in range(n):
-                    c = rows[k // nx] * nx + k % nx
-                    q[c] += alpha * s[c]
-                    r[c] -= alpha * As[c]
-                    mb[c] = ti.cast(r[c], ti.f32)
-                    rmax = ti.max(rmax, ti.abs(r[c]))
+                    rmax = ti.max(rmax, _step_at(q, r, s, As, mb, alpha, rows[k // nx] * nx + k % nx))
                 if rmax <= tol_abs:
                     break
-                rho_new = _precond(dim, gs, nu, nx, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega,
+                rho_new = _precond(dim, gs, nu, res, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega,
                                    scale, coarse_sweeps, r, z, nrow)
                 beta = rho_new / rho
                 for k in range(n):
