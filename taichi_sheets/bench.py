@@ -155,6 +155,9 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
     settle = {"drop": 0.01, "honey": 1.0}.get(scene_name, 4.0 / scene.fps)  # honey: a rope on its pile
     for _ in range(max(1, int(round(settle * scene.fps)))):                # compile and settle
         sim.step(settle / max(1, int(round(settle * scene.fps))))
+    # one untimed profiled substep first: a kernel variant the settling frames did not need compiles there
+    # (the crown at res 32: P2G's mean over 12 substeps read 57 ms against a median of 6.7 without it)
+    _profiled_substeps(sim, 0.5 * sim.dt_limit(), 1)
     totals, rows = _profiled_substeps(sim, 0.5 * sim.dt_limit(), substeps)
     totals = np.array(totals)
     per = {k: np.array([r[k] for r in rows]) for k in rows[0]}
