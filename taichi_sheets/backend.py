@@ -2,7 +2,8 @@
 
 SPEC §9: `ti.init(arch=ti.gpu)` without CUDA silently picks a software Vulkan device, so the arch is
 resolved by name and the one that runs is reported. The offline cache makes re-runs compile in
-~0.4 s; `cfg_optimization=False` halves compile time with no runtime change.
+~0.4 s; `cfg_optimization=False` halves compile time with no runtime change. Taichi's frontend (Python AST
+to IR) still runs in every process, cache or not; `_fast_source_positions` takes 40 % off it.
 """
 from __future__ import annotations
 
@@ -36,6 +37,41 @@ def _probe(arch) -> bool:
         return False
 
 
+_ODD_SPACE = frozenset("\t\n\x0b\x0c\r")
+
+
+def _wrapper_class():
+    """textwrap.TextWrapper with a fast path: a text that fits the width and holds no whitespace but
+    spaces wraps to itself without its trailing spaces (nothing at all if it is blank), which is what
+    TextWrapper.wrap returns, without its regular expressions (test: the same list on every line of this
+    package's sources and the hints under them)."""
+    import textwrap
+
+    class FitWrapper(textwrap.TextWrapper):
+        def wrap(self, text):
+            if len(text) <= self.width and _ODD_SPACE.isdisjoint(text):
+                s = text.rstrip(" ")
+                return [s] if s else []
+            return super().wrap(text)
+    return FitWrapper
+
+
+def _fast_source_positions() -> None:
+    """Taichi 1.7's frontend formats every AST node's source position eagerly (`ASTTransformerContext.
+    get_pos_info`: the source line and a ^^^ hint under it, each through TextWrapper(width=80).wrap), for
+    error messages that are almost never shown: 40 % of the frontend's time, and the frontend runs on every
+    process's first call of each kernel, offline cache or not (the crown's first frame at res 32: 21.3 s,
+    16.3 s with this). The messages stay the same, character for character."""
+    try:
+        from taichi.lang.ast import ast_transformer_utils as atu
+    except ImportError:  # pragma: no cover - another Taichi layout: leave it as it is
+        return
+    if getattr(atu, "TextWrapper", None) is not None and not getattr(atu.TextWrapper, "_taichi_sheets", False):
+        cls = _wrapper_class()
+        cls._taichi_sheets = True
+        atu.TextWrapper = cls
+
+
 def init(arch: str = "cpu", *, debug: bool = False, quiet: bool = False) -> str:
     """Initialise Taichi once for this process and return the arch that runs ("cpu", "cuda", ...).
 
@@ -57,6 +93,7 @@ def init(arch: str = "cpu", *, debug: bool = False, quiet: bool = False) -> str:
         else:
             raise ConfigError("--arch gpu: no CUDA device was found on this machine "
                               "(valid: cpu, or gpu/cuda where CUDA exists, vulkan for a Vulkan GPU)")
+    _fast_source_positions()
     cache = os.environ.get("TAICHI_SHEETS_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "taichi-sheets"))
     ti.init(arch=ti.cpu if resolved == "cpu" else getattr(ti, resolved), unrolling_limit=0,
             default_fp=ti.f32, default_ip=ti.i32, offline_cache=True, offline_cache_file_path=cache,
