@@ -61,7 +61,7 @@ def _fast_source_positions() -> None:
     get_pos_info`: the source line and a ^^^ hint under it, each through TextWrapper(width=80).wrap), for
     error messages that are almost never shown: 40 % of the frontend's time, and the frontend runs on every
     process's first call of each kernel, offline cache or not (the crown's first frame at res 32: 21.3 s,
-    16.3 s with this). The messages stay the same, character for character."""
+    14.0 s with this). The messages stay the same, character for character."""
     try:
         from taichi.lang.ast import ast_transformer_utils as atu
     except ImportError:  # pragma: no cover - another Taichi layout: leave it as it is

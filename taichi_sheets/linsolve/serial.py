@@ -13,7 +13,7 @@ level would run serially.
 import taichi as ti
 
 from ..funcs import ivec3
-from .cg import _step_at
+from .cg import _row_index, _step_at
 from .multigrid import LIQUID, _tail, row_cell
 
 
@@ -101,7 +101,7 @@ def _pcg(dim: ti.template(), gs: ti.template(), nu: ti.template(), res: ivec3, m
             q[c] = 0.0
         rmax = ti.cast(0.0, ti.f64)
         for k in range(n):
-            c = rows[k // nx] * nx + k % nx
+            c = _row_index(rows, nx, k)
             r[c] = b[c]
             mb[c] = ti.cast(b[c], ti.f32)
             rmax = ti.max(rmax, ti.abs(b[c]))
@@ -110,7 +110,7 @@ def _pcg(dim: ti.template(), gs: ti.template(), nu: ti.template(), res: ivec3, m
             rho = _precond(dim, gs, nu, res, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega, scale,
                            coarse_sweeps, r, z, nrow)
             for k in range(n):
-                c = rows[k // nx] * nx + k % nx
+                c = _row_index(rows, nx, k)
                 s[c] = z[c] + 0.0 * s[c]
             it = 1
             while it <= max_iters:
@@ -120,14 +120,14 @@ def _pcg(dim: ti.template(), gs: ti.template(), nu: ti.template(), res: ivec3, m
                 alpha = rho / sAs
                 rmax = 0.0
                 for k in range(n):
-                    rmax = ti.max(rmax, _step_at(q, r, s, As, mb, alpha, rows[k // nx] * nx + k % nx))
+                    rmax = ti.max(rmax, _step_at(q, r, s, As, mb, alpha, _row_index(rows, nx, k)))
                 if rmax <= tol_abs:
                     break
                 rho_new = _precond(dim, gs, nu, res, hier, geo, rows, ext, count, mtype, diag, wlo, mx, mb, mr, omega,
                                    scale, coarse_sweeps, r, z, nrow)
                 beta = rho_new / rho
                 for k in range(n):
-                    c = rows[k // nx] * nx + k % nx
+                    c = _row_index(rows, nx, k)
                     s[c] = z[c] + beta * s[c]
                 rho = rho_new
                 it += 1
