@@ -137,7 +137,8 @@ def dam_break(out: Path, quick: bool, arch: str, peers: bool = False, dim: int =
     return res
 
 
-def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_name: str = "drop") -> dict:
+def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_name: str = "drop",
+              settle: float | None = None) -> dict:
     """Per-stage wall time of 3D substeps of a scene at `res` cells across (the drop after it has
     hit the pool; the crown 4 ms after impact, when its wall is up; honey after 1 s of pouring, its rope
     on a pile: the viscous solve's cost against the pressure solve's). This machine is shared and
@@ -147,12 +148,14 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
     import taichi as ti
 
     from .density import Density
+    from .grid import LIQUID
     from .scenes import load_scene
     from .solver import Simulation
     from .config import SolverParams, apply_overrides
     scene = load_scene(scene_name, 3)
     sim = Simulation(scene, apply_overrides(SolverParams(), scene.solver), res=res_cells)  # as `run` does
-    settle = {"drop": 0.01, "honey": 1.0}.get(scene_name, 4.0 / scene.fps)  # honey: a rope on its pile
+    if settle is None:  # simulated seconds before the timed substeps
+        settle = {"drop": 0.01, "honey": 1.0}.get(scene_name, 4.0 / scene.fps)  # honey: a rope on its pile
     for _ in range(max(1, int(round(settle * scene.fps)))):                # compile and settle
         sim.step(settle / max(1, int(round(settle * scene.fps))))
     # one untimed profiled substep first: a kernel variant the settling frames did not need compiles there
@@ -172,7 +175,7 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
     ti.sync()
     stages_extra = {"density_eq12 gathered for every particle (reference; the sheet stage skips the interior)":
                     time.perf_counter() - t1}
-    ratio = None
+    ratio, floor = None, None
     if sim.stokes is not None and sim.viscosity is not None and sim.viscosity.active:
         # issue 11's yardstick: the coupled solve against the projection alone on this grid (the split
         # step's first half; the coupled solve replaces it), median of 3, from the last substep's u
@@ -187,13 +190,24 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
         stages_extra["pressure projection alone on this grid (no viscosity; what the coupled solve replaces)"] = \
             float(np.median(ts))
         ratio = medians["viscosity"] / float(np.median(ts))
+        # what the ratio is made of: unknowns × iterations × cost per unknown and iteration, each solve's
+        st = sim.stokes
+        n_liq = int((sim.grid.ctype.to_numpy() == LIQUID).sum())
+        n_stokes = int((st.minv.to_numpy() > 0).sum()) + int((st.pmask.to_numpy() > 0).sum()) \
+            if st is not None else None
+        p_its, v_its = sim.pressure.last["iters"], sim.viscosity.last["iters"]
+        floor = {"projection_unknowns": n_liq, "projection_iters": p_its,
+                 "projection_us_per_unknown_iter": 1e6 * float(np.median(ts)) / max(n_liq * p_its, 1)}
+        if n_stokes is not None:
+            floor.update(coupled_unknowns=n_stokes, coupled_iters=v_its,
+                         coupled_us_per_unknown_iter=1e6 * medians["viscosity"] / max(n_stokes * v_its, 1))
     total = float(totals.mean())
     res = {"benchmark": "substep_breakdown_3d", "machine": _machine(arch), "scene": scene_name, "cells": list(sim.cells),
            "particles": sim.p.n, "substeps": substeps, "substep_s": total, "substep_median_s": float(np.median(totals)),
            "substep_all_s": totals.tolist(), "stages_s": stages, "stages_median_s": medians, "extra_s": stages_extra,
            "cg_iters": sim.pressure.last["iters"],
            "visc_iters": sim.viscosity.last["iters"] if sim.viscosity is not None else None,
-           "viscous_over_pressure": ratio,
+           "viscous_over_pressure": ratio, "viscous_over_pressure_parts": floor,
            "sheet_stages_share": float(sheet.mean() / total),
            "sheet_stages_share_median": float(np.median(sheet / totals))}
     print(f"\n3D substep breakdown: {scene_name} scene, {sim.cells} cells, {sim.p.n} particles, backend {arch}, "
@@ -211,6 +225,13 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
         print(f"  {k}: {1000 * v:.1f} ms")
     if ratio is not None:
         print(f"  the coupled viscous solve (median) / the projection alone: {ratio:.1f}x (issue 11's target: 2x)")
+        if "coupled_unknowns" in floor:
+            f = floor
+            nu, ni = f["coupled_unknowns"], f["coupled_iters"]
+            cu, pu = f["coupled_us_per_unknown_iter"], f["projection_us_per_unknown_iter"]
+            print(f"    = {nu / max(n_liq, 1):.1f}x the unknowns ({nu} velocities and pressures vs {n_liq} liquid "
+                  f"cells) x {ni / max(p_its, 1):.1f}x the iterations ({ni} MINRES vs {p_its} CG) x "
+                  f"{cu / max(pu, 1e-12):.2f}x the cost per unknown and iteration ({cu:.2f} vs {pu:.2f} us)")
     _save(out, f"breakdown_3d_{scene_name}_{res_cells}_{arch}.json", res)
     return res
 
@@ -394,8 +415,8 @@ def adaptive(out: Path, res_cells: int, arch: str, frames: int | None = None, su
     from .surface import Reconstructor
     scene = load_scene(scene_name, 3)
     base = apply_overrides(SolverParams(), scene.solver)
-    sims = {"off": Simulation(scene, base, res=res_cells),
-            "on": Simulation(scene, apply_overrides(base, {"adaptive.enabled": "true"}), res=res_cells)}
+    sims = {k: Simulation(scene, apply_overrides(base, {"adaptive.enabled": v}), res=res_cells)  # whatever the scene's default
+            for k, v in (("off", "false"), ("on", "true"))}
     frames = int(frames if frames else scene.frames // 2)
     m0 = {k: s.p.total_mass() for k, s in sims.items()}
     n0 = sims["off"].p.n

@@ -19,6 +19,18 @@ def test_breakdown_reports_every_substep_and_the_sheet_share(tmp_path):
     assert res["sheet_stages_share"] == saved["sheet_stages_share"]
 
 
+def test_the_honey_breakdown_splits_the_coupled_solves_cost_into_its_parts(tmp_path):
+    """Issue 11's yardstick, the coupled solve over the projection alone, as the product it is: unknowns
+    × iterations × cost per unknown and iteration (each part from its own solve)."""
+    res = bench.breakdown(tmp_path, 24, "cpu", substeps=2, scene_name="honey", settle=0.25)
+    f = res["viscous_over_pressure_parts"]
+    assert f["coupled_unknowns"] > 3 * f["projection_unknowns"]  # a velocity per face and axis, and the pressures
+    assert f["coupled_iters"] > 0 and f["projection_iters"] > 0
+    parts = (f["coupled_unknowns"] / f["projection_unknowns"]) * (f["coupled_iters"] / f["projection_iters"]) * \
+        (f["coupled_us_per_unknown_iter"] / f["projection_us_per_unknown_iter"])
+    assert parts == pytest.approx(res["viscous_over_pressure"], rel=1e-6)
+
+
 def test_the_stokes_benchmark_runs_both_solvers_on_the_same_states(tmp_path):
     res = bench.stokes(tmp_path, 24, "cpu", settle=0.25, substeps=2)
     saved = json.loads((tmp_path / "stokes_honey_24_cpu.json").read_text())

@@ -145,8 +145,11 @@ def test_the_drop_scenes_pool_settles_into_a_smooth_surface(advection, tmp_path)
     2.5 s (0.053 / 0.044 / 0.041 without smoothing), the highest particle 4.2 cm (the pool is 3 cm
     deep). With the trapezoid integration (the solver's default; the scene asks for the leapfrog)
     1.62 / 0.47 / 0.14, the liquid at the 10 cm lid, RMS speed 0.05–0.13 m/s; at res 32 over 3–4 s
-    0.31 vs 0.037 (0.20 at session 9, before the mesh smoothing)."""
-    from taichi_sheets.io import read_ply
+    0.31 vs 0.037 (0.20 at session 9, before the mesh smoothing).
+    The scene samples adaptively since session 22: 0.042 / 0.039 / 0.049 smoothed (0.064 / 0.056 / 0.073
+    raw), against 0.034 / 0.029 / 0.030 with `adaptive.enabled=false` (res 32: 0.049 / 0.041 / 0.044 vs
+    0.035 / 0.028 / 0.029; with `adaptive.split_depth=2` 0.033 / 0.026 / 0.026, but 10x the late merges)."""
+    from taichi_sheets.pictures import read_positions
     from taichi_sheets.runner import RunSettings, run
     from taichi_sheets.surface import Reconstructor
     from taichi_sheets.validation import surface_noise
@@ -157,10 +160,10 @@ def test_the_drop_scenes_pool_settles_into_a_smooth_surface(advection, tmp_path)
     for passes in (0, 30):
         rec = Reconstructor(dx, (size,) * 3, SurfaceParams(mesh_smoothing=passes))
         for f in (96, 108, 120):
-            q = read_ply(out / "particles" / f"{f:04d}.ply")
-            x = np.ascontiguousarray(np.stack([q["x"], q["y"], q["z"]], 1), np.float32)
+            # merged particles (the scene samples adaptively) as the unit particles they stand for, as run meshes them
+            x = np.ascontiguousarray(read_positions(out / "particles" / f"{f:04d}.ply", 3), np.float32)
             rough.setdefault(passes, []).append(surface_noise(rec(x, True)[2], 0.5 * dx, (size,) * 3)[0])
-            top.append(float(q["y"].max()))
+            top.append(float(x[:, 1].max()))
     print(advection, rough, max(top))
     assert max(top) < 0.6 * size, top                   # no liquid thrown up the walls
     assert max(rough[30]) < 0.06, rough                 # calm at the particle scale
