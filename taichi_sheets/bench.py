@@ -191,6 +191,7 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
             float(np.median(ts))
         ratio = medians["viscosity"] / float(np.median(ts))
         # what the ratio is made of: unknowns × iterations × cost per unknown and iteration, each solve's
+        # (the unknowns and iterations of the last solve of each kind, the times the ratio's own medians)
         st = sim.stokes
         n_liq = int((sim.grid.ctype.to_numpy() == LIQUID).sum())
         n_stokes = int((st.minv.to_numpy() > 0).sum()) + int((st.pmask.to_numpy() > 0).sum()) \
@@ -226,9 +227,8 @@ def breakdown(out: Path, res_cells: int, arch: str, substeps: int = 12, scene_na
     if ratio is not None:
         print(f"  the coupled viscous solve (median) / the projection alone: {ratio:.1f}x (issue 11's target: 2x)")
         if "coupled_unknowns" in floor:
-            f = floor
-            nu, ni = f["coupled_unknowns"], f["coupled_iters"]
-            cu, pu = f["coupled_us_per_unknown_iter"], f["projection_us_per_unknown_iter"]
+            nu, ni = floor["coupled_unknowns"], floor["coupled_iters"]
+            cu, pu = floor["coupled_us_per_unknown_iter"], floor["projection_us_per_unknown_iter"]
             print(f"    = {nu / max(n_liq, 1):.1f}x the unknowns ({nu} velocities and pressures vs {n_liq} liquid "
                   f"cells) x {ni / max(p_its, 1):.1f}x the iterations ({ni} MINRES vs {p_its} CG) x "
                   f"{cu / max(pu, 1e-12):.2f}x the cost per unknown and iteration ({cu:.2f} vs {pu:.2f} us)")
