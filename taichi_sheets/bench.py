@@ -609,7 +609,7 @@ def viscosity(out: Path, res_cells: int, quick: bool, arch: str, substeps: int =
 def tension(out: Path, quick: bool, arch: str) -> dict:
     """Speed against error of the surface-tension cases (2D static drop: Laplace pressure and
     spurious currents; mode-2 oscillation: period; Taylor–Culick retraction of a free sheet; the
-    capillary wave against Prosperetti) at three resolutions, the overdamped 3D drop (tension and
+    capillary wave against Prosperetti, with the defaults and with the leapfrog and APIC) at three resolutions, the overdamped 3D drop (tension and
     the coupled viscous solve) and a 2D pair of drops of μ and μ/2 at two, in the validation report's row
     format (`tension_<arch>.json`)."""
     from .validation import capillary_wave, oscillating_drop, sheet_retraction, static_drop, viscous_drop, viscous_pair
@@ -618,6 +618,7 @@ def tension(out: Path, quick: bool, arch: str) -> dict:
     osc = [oscillating_drop(2, n) for n in levels]
     tc = [sheet_retraction(c, res=r) for c, r in ((2, 40), (4, 80), (8, 160))[: len(levels)]]
     wave = [capillary_wave(n) for n in levels]
+    wave_apic = [capillary_wave(n, sets={"advection": "leapfrog", "transfer": "apic"}) for n in levels]
     vdrop = [viscous_drop(n, 10.0, duration=1.0, sets={"viscosity.coupling": "stokes"})
              for n in ((6,) if quick else (6, 8))]
     pair = [viscous_pair(n, sets={"viscosity.coupling": "stokes"}) for n in ((8,) if quick else (8, 16))]
@@ -636,6 +637,11 @@ def tension(out: Path, quick: bool, arch: str) -> dict:
          "rows": [{"res": r["cells_per_wavelength"], "error": r["rms_over_a0"], "omega_ratio": r["omega_ratio"],
                    "decay_per_s": r["decay_per_s"], "decay_ref_per_s": r["decay_ref_per_s"], "wall_s": r["wall_s"]}
                   for r in wave]},
+        {"case": "capillary_wave_2d_leapfrog_apic", "reference": "the same wave with advection=leapfrog, transfer=apic "
+                                                                "(APIC keeps the wave's strain through the surface's PIC share)",
+         "rows": [{"res": r["cells_per_wavelength"], "error": r["rms_over_a0"], "omega_ratio": r["omega_ratio"],
+                   "decay_per_s": r["decay_per_s"], "decay_ref_per_s": r["decay_ref_per_s"], "wall_s": r["wall_s"]}
+                  for r in wave_apic]},
         {"case": "viscous_drop_3d", "reference": "Stokes relaxation s = (20/19)σ/(μR) at Oh = 10, coupled solve "
                                                  "(viscosity.coupling=stokes), cells per diameter",
          "rows": [{"res": r["cells_per_diameter"], "error": abs(1.0 - r["rate_ratio"]), "rate_ratio": r["rate_ratio"],

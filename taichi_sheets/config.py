@@ -209,12 +209,17 @@ class SurfaceTensionParams(_Switch):
                            "or the level set's ∇·n everywhere")
     smoothing: int = param(2, 0, 8, doc="passes of the 3^d surface-weighted average A of κ (particle noise in ρ) "
                            "with smoothing_filter=box; 0: raw κ (either filter)")
-    smoothing_filter: str = param("auto", choices=("auto", "sharp", "flat", "box"),
+    smoothing_filter: str = param("auto", choices=("auto", "dispersion", "sharp", "flat", "box"),
                                   doc="flat: (11A + 26A² − 21A³)/16 of κ, long waves kept (response 1 − O(k⁴)), "
                                   "3-cell waves and the 2-cell checkerboard taken out; sharp: the same zeros, and "
                                   "long waves lifted by what the heights' fit loses (1 − 1.48(1 − a)): 2D mode-2 "
                                   "period 3.5 → 1.3 % long at 16 cells, but 3D spurious currents 4.4 → 8.2 %; "
-                                  "auto: sharp in 2D with heights, else flat; box: A^smoothing (each pass "
+                                  "dispersion: sharp, and where κ came from heights also lifted by what the "
+                                  "discrete step loses (projection and interpolation, 1 − 0.21θ² at θ = kΔx), so a "
+                                  "capillary wave's ω is right (16 cells per wavelength: first substep's ω² 0.959 → "
+                                  "0.9945 of σk³/ρ; 2D mode-2 period at 16 / 32 cells 1.3 / 1.1 → 0.05 / 0.4 % long, "
+                                  "but drops under 16 cells across over-lifted: 8 cells 3.8 → 8.8 % short); "
+                                  "auto: dispersion in 2D with heights, else flat; box: A^smoothing (each pass "
                                   "also flattens a drop's mode 2: 2 passes put its period 5.8 % long at 16 cells)")
     smoothing_max_oh: float = param(1.0, 0.0, None, lo_open=True,
                                     doc="κ is averaged only below this grid Ohnesorge number μ/√(ρσΔx) of a viscous "

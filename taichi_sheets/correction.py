@@ -106,18 +106,34 @@ def _frame(dim: ti.template(), i, stretch: ti.template(), axes: ti.template(), m
 
 
 @ti.func
-def _limit(dim: ti.template(), f, disp, i, axes: ti.template(), nrm: ti.template(), r_i):
+def _limit(dim: ti.template(), f, disp, i, axes: ti.template(), nrm: ti.template(), r_i, xi, dx, res):
     """No volume from the correction: in a thin sheet the normal component goes, at the surface
-    the outward one; then |Δx| ≤ r_i."""
+    the outward one; before those, within r_i of a domain wall, the component towards it (the wall is a
+    mirror plane: the particles' images beyond it would cancel the push that their absence leaves;
+    without this, a capillary wave's surface particles were pushed into the walls and a bump grew two
+    cells from each, RMS/a0 0.123 instead of 0.011 at 24 cells per wavelength); then |Δx| ≤ r_i."""
+    for a in ti.static(range(dim)):
+        if xi[a] < r_i and disp[a] < 0.0:
+            disp[a] = 0.0
+        if xi[a] > res[a] * dx - r_i and disp[a] > 0.0:
+            disp[a] = 0.0
+    nv = ti.Vector([0.0] * dim)  # the normal whose component goes (0: none)
     if (f & THIN) != 0:
         R = axes[i]
-        e = ti.Vector([R[b, dim - 1] for b in ti.static(range(dim))])  # sheet normal
-        disp -= disp.dot(e) * e
+        nv = ti.Vector([R[b, dim - 1] for b in ti.static(range(dim))])  # sheet normal
+        disp -= disp.dot(nv) * nv
     elif (f & SURFACE) != 0:
-        nv = nrm[i]
-        out = disp.dot(nv)
+        out = disp.dot(nrm[i])
         if out > 0.0:
+            nv = nrm[i]
             disp -= out * nv
+    for a in ti.static(range(dim)):  # that removal turned Δx into a wall: take out e_a's part ⊥ n as well
+        if (xi[a] < r_i and disp[a] < 0.0) or (xi[a] > res[a] * dx - r_i and disp[a] > 0.0):
+            u = -nv[a] * nv
+            u[a] += 1.0
+            uu = u.norm_sqr()
+            if uu > 1e-12:
+                disp -= disp.dot(u) / uu * u
     L = disp.norm()
     if L > r_i:
         disp *= r_i / L
@@ -222,8 +238,8 @@ def _offsets_pairs(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarra
         else:
             da, db = _springs_pair(dim, False, x, m, Y, Ma, Mb, d0, dx, res, start)
         step = ti.min(dt * k, MAX_STEP)
-        da = _limit(dim, fa, ti.select(m[ia] > 0.0, step, 0.0) * da, ia, axes, nrm, d0)
-        db = _limit(dim, fb, ti.select(m[ib] > 0.0, step, 0.0) * db, ib, axes, nrm, d0)
+        da = _limit(dim, fa, ti.select(m[ia] > 0.0, step, 0.0) * da, ia, axes, nrm, d0, x[ia], dx, res)
+        db = _limit(dim, fb, ti.select(m[ib] > 0.0, step, 0.0) * db, ib, axes, nrm, d0, x[ib], dx, res)
         dxc[ia] = da
         dxc[ib] = db
         h = factor * d0
@@ -268,7 +284,7 @@ def _offsets(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m
             else:
                 disp = _springs(dim, False, False, x, m, lvl, i, xi, r_i, ti.Matrix.identity(ti.f32, dim), d0, dx, res,
                                 start)
-        disp = _limit(dim, f, disp * ti.min(dt * k, MAX_STEP), i, axes, nrm, r_i)
+        disp = _limit(dim, f, disp * ti.min(dt * k, MAX_STEP), i, axes, nrm, r_i, xi, dx, res)
         dxc[i] = disp
         vi = v[i]
         h = factor * r_i

@@ -186,7 +186,7 @@ def _mirror(dim: ti.template(), J, res):
 
 @ti.kernel
 def _heights(dim: ti.template(), rho: ti.types.ndarray(), dep: ti.types.ndarray(), nrm: ti.types.ndarray(),
-             res: ivec3, dx: ti.f32, kmax: ti.f32, kappa: ti.types.ndarray()) -> ti.i32:
+             res: ivec3, dx: ti.f32, kmax: ti.f32, kappa: ti.types.ndarray(), took: ti.types.ndarray()) -> ti.i32:
     """κ from height functions (Cummins, Francois & Kothe 2005; Popinet 2009) where they exist: the
     columns of liquid along the normal's largest axis through the cell and its neighbours across it
     (_column), a least-squares quadric h = a + b·t + c·t² (+ the cross term in 3D) fitted to the
@@ -195,9 +195,11 @@ def _heights(dim: ti.template(), rho: ti.types.ndarray(), dep: ti.types.ndarray(
     the fit over five columns rather than the usual three differences out the half-cell staircase of
     seeded particles (the three-point second difference of a lattice drop read κ ± 70 %). Cells
     whose columns are not heights (thin sheets, a wall in the way, a surface turning within the
-    stencil) keep the level set's κ already in `kappa`. Returns how many cells took a height κ."""
+    stencil) keep the level set's κ already in `kappa`. `took` is 1 where a height κ was written, else 0.
+    Returns how many cells took a height κ."""
     count = 0
     for c in range(ncells(dim, res)):
+        took[c] = 0
         if ti.abs(dep[c]) < 1.5:
             n = nrm[c]
             I = unlin(dim, c, res)
@@ -222,6 +224,7 @@ def _heights(dim: ti.template(), rho: ti.types.ndarray(), dep: ti.types.ndarray(
                             h2 += (t * t - 2) * h / 14.0
                         if ok:
                             kappa[c] = ti.min(ti.max(-2.0 * h2 / (ti.pow(1.0 + h1 * h1, 1.5) * dx), -kmax), kmax)
+                            took[c] = 1
                             count += 1
                     else:
                         b = (a + 1) % 3
@@ -248,6 +251,7 @@ def _heights(dim: ti.template(), rho: ti.types.ndarray(), dep: ti.types.ndarray(
                             k = -(hxx * (1.0 + hy * hy) + hyy * (1.0 + hx * hx) - 2.0 * hxy * hx * hy) / (
                                 ti.pow(1.0 + hx * hx + hy * hy, 1.5) * dx)
                             kappa[c] = ti.min(ti.max(k, -kmax), kmax)
+                            took[c] = 1
                             count += 1
     return count
 
@@ -257,7 +261,11 @@ def _smooth(dim: ti.template(), raw: ti.types.ndarray(), dep: ti.types.ndarray()
             kappa: ti.types.ndarray()) -> ti.f32:
     """κ averaged over the 3^d block around each cell, each cell weighted by how near the surface it
     lies (1 − |depth|, 0 beyond a cell): the particles' noise in ρ bends single cells' normals, and
-    the jump must not follow it (it drives spurious currents). Returns max |κ|."""
+    the jump must not follow it (it drives spurious currents). At a domain wall the block folds back
+    (_mirror), as _stencil and the heights do: until session 23 it dropped the cells beyond, so a wall
+    cell's average was one-sided and the filters' zeros (3-cell waves, the checkerboard) did not hold
+    there: with DISPERSION a capillary wave at 32 cells per wavelength grew 3-cell waves at its walls
+    (RMS/a0 0.163; folded 0.034, and 0.005 with the position correction's wall rule too). Returns max |κ|."""
     out = 0.0
     for c in range(ncells(dim, res)):
         k = 0.0
@@ -266,16 +274,10 @@ def _smooth(dim: ti.template(), raw: ti.types.ndarray(), dep: ti.types.ndarray()
             sw = 0.0
             sk = 0.0
             for o in ti.static(ti.grouped(ti.ndrange(*([3] * dim)))):
-                J = I + o - 1
-                ok = True
-                for a in ti.static(range(dim)):
-                    if J[a] < 0 or J[a] >= res[a]:
-                        ok = False
-                if ok:
-                    j = lin(dim, J, res)
-                    wgt = ti.max(0.0, 1.0 - ti.abs(dep[j]))
-                    sw += wgt
-                    sk += wgt * raw[j]
+                j = lin(dim, _mirror(dim, I + o - 1, res), res)
+                wgt = ti.max(0.0, 1.0 - ti.abs(dep[j]))
+                sw += wgt
+                sk += wgt * raw[j]
             k = raw[c]
             if sw > 0.0:
                 k = sk / sw
@@ -297,15 +299,32 @@ FLAT = (11.0 / 16.0, 26.0 / 16.0, -21.0 / 16.0)
 # 0.6 % of 1 from 16 to 64 cells per wavelength (0.97 at 12, 0.84 at 8; f peaks at 1.15 near a = 0.8, where the
 # heights read 0.72)
 SHARP = (67.0 / 60.0, 149.0 / 60.0, -156.0 / 60.0)
+# SHARP makes κ right; DISPERSION makes the capillary wave's frequency right (a dispersion-relation-preserving
+# filter, in the sense of Tam & Webb 1993). Even with the exact κ, the discrete step turns a cosine surface's
+# jump into less acceleration than σk³/ρ: the ghost-fluid projection's Dirichlet-to-Neumann map reads
+# 2·tanh(k'Δx/2)/Δx ≈ k(1 − θ²/6) of the liquid's pressure mode, and G2P and the advection interpolate it
+# multilinearly (sinc²(θ/2) ≈ 1 − θ²/12). Measured as the first substep's ω²/(σk³/ρ) of a cosine surface with
+# the exact κ (`validation.capillary_dispersion`, 12–48 cells per wavelength): 1 − 0.209θ², 0.967 at 16 cells
+# per wavelength, and with SHARP's κ the whole chain 0.963 (the wave's ω 1.9 % low, which is what its
+# long run read). The cubic with SHARP's zeros fitted (minimax over 16–64 cells per wavelength) to
+# 1/(heights' response × that loss): f = (16a + 35a² − 39a³)/12 = a(a + ⅓)(4 − 13a/4); the chain within
+# 0.5 % of 1 from 16 to 64 cells (0.96 at 12, 0.79 at 8), f peaks at 1.27 near a = 0.78. Only where κ came
+# from heights: a surface with liquid under it, the case that loss was measured on. Elsewhere (thin
+# sheets, a wall in the way) SHARP: with DISPERSION there, a sheet one cell thick retracted at 0.67 of
+# Taylor–Culick's speed instead of 0.75.
+DISPERSION = (16.0 / 12.0, 35.0 / 12.0, -39.0 / 12.0)
 
 
 @ti.kernel
 def _flat(a1: ti.types.ndarray(), a2: ti.types.ndarray(), nc: ti.i32, f1: ti.f32, f2: ti.f32, f3: ti.f32,
-          kappa: ti.types.ndarray()) -> ti.f32:
-    """κ = (f1, f2, f3) · (Aκ, A²κ, A³κ) (FLAT or SHARP); A³κ arrives in `kappa`. Returns max |κ|."""
+          g1: ti.f32, g2: ti.f32, g3: ti.f32, took: ti.types.ndarray(), kappa: ti.types.ndarray()) -> ti.f32:
+    """κ = (f1, f2, f3) · (Aκ, A²κ, A³κ) (FLAT, SHARP), or (g1, g2, g3) where `took` marks a height κ
+    (DISPERSION); A³κ arrives in `kappa`. Returns max |κ|."""
     out = 0.0
     for c in range(nc):
         k = f1 * a1[c] + f2 * a2[c] + f3 * kappa[c]
+        if took[c] != 0:
+            k = g1 * a1[c] + g2 * a2[c] + g3 * kappa[c]
         kappa[c] = k
         ti.atomic_max(out, ti.abs(k))
     return out
@@ -360,10 +379,15 @@ class SurfaceTension:
         self.flat = self.passes > 0 and params.smoothing_filter != "box"
         # the heights' long-wave loss is known and SHARP undoes it; the level set's is first order. In 3D
         # SHARP's lift of the 4–8-cell band doubles a static drop's spurious currents (16 cells across:
-        # 4.4 → 8.2 % of √(σ/ρR), over the issue's 5 %), so `auto` keeps FLAT there (mode-2 period 2.6 % long)
-        sharp = params.smoothing_filter == "sharp" or (params.smoothing_filter == "auto" and grid.dim == 2
-                                                        and params.curvature == "heights")
+        # 4.4 → 8.2 % of √(σ/ρR), over the issue's 5 %), so `auto` keeps FLAT there (mode-2 period 2.6 % long);
+        # in 2D it takes DISPERSION at height cells (the 2D wave is where the step's loss was measured)
+        wave = params.smoothing_filter == "dispersion" or (params.smoothing_filter == "auto" and grid.dim == 2
+                                                            and params.curvature == "heights")
+        sharp = wave or params.smoothing_filter == "sharp"
         self.filter = SHARP if sharp else FLAT
+        self.filter_heights = DISPERSION if wave else self.filter  # the cells whose κ came from heights
+        self.took = ti.ndarray(ti.i32, grid.nc)                    # 1: that cell's κ came from heights
+        self.took.fill(0)
         if self.flat:
             self.a1 = ti.ndarray(ti.f32, grid.nc)  # Aκ, A²κ (1/m)
             self.a2 = ti.ndarray(ti.f32, grid.nc)
@@ -381,7 +405,7 @@ class SurfaceTension:
         _curvature(g.dim, self.nrm, self.dep, g.res3, g.dx, self.kmax, self.raw)
         nh = 0
         if self.params.curvature == "heights":
-            nh = int(_heights(g.dim, g.rho, self.dep, self.nrm, g.res3, g.dx, self.kmax, self.raw))
+            nh = int(_heights(g.dim, g.rho, self.dep, self.nrm, g.res3, g.dx, self.kmax, self.raw, self.took))
         if self.passes == 0:
             pressure.kappa.copy_from(self.raw)
             kabs = float(np.abs(self.raw.to_numpy()).max()) if g.nc else 0.0
@@ -389,7 +413,7 @@ class SurfaceTension:
             _smooth(g.dim, self.raw, self.dep, g.res3, self.a1)
             _smooth(g.dim, self.a1, self.dep, g.res3, self.a2)
             _smooth(g.dim, self.a2, self.dep, g.res3, pressure.kappa)
-            kabs = float(_flat(self.a1, self.a2, g.nc, *self.filter, pressure.kappa))
+            kabs = float(_flat(self.a1, self.a2, g.nc, *self.filter, *self.filter_heights, self.took, pressure.kappa))
         else:
             kabs = float(_smooth(g.dim, self.raw, self.dep, g.res3, pressure.kappa))
             for _ in range(self.passes - 1):

@@ -465,6 +465,76 @@ def sheet_retraction(cells_thick: int = 4, res: int = 80, sets: dict | None = No
                 wall_s=time.perf_counter() - t_start)
 
 
+def _wave_seed(sim, lam: float, H: float, a0: float):
+    """Displace the seeded flat layer (depth H, width λ, floor at y = 0) as a small cosine wave displaces
+    liquid: by the linear wave's Lagrangian displacement ξ = s·(−cosh(kY) sin(kX), sinh(kY) cos(kX)),
+    divergence-free (its potential cosh(ky)cos(kx) is harmonic), 0 through the floor and the walls at
+    x = 0, λ, and decaying with depth, so the lattice is strained only where the wave moves liquid.
+    (Until session 23 the lattice was mapped onto the wavy column, x = X + a0/(kH)·sin(kX), y·h(X)/H: area
+    preserving, but it strains every row down to the floor by ±a0/H, and the position correction's
+    springs relax that strain, carrying area sideways where the real flow is at rest: the amplitude read
+    a drift of −0.075·a0 at 24 cells per wavelength, RMS/a0 0.086 against 0.034 without the correction.)
+    s is set so that the particles' area mode reads a0 (the lattice's rows read 0.998 of the integral at 16
+    cells per wavelength). Returns the amplitude reader a = (2/λ)·Σ_p A_p cos(k x_p)."""
+    k = 2 * math.pi / lam
+    d = sim.p.numpy()
+    X, Y = d["x"][:, 0].copy(), d["x"][:, 1].copy()
+    area = lam * H / len(X)
+
+    def mode(x):
+        return 2.0 / lam * area * float(np.cos(k * x).sum())
+
+    s = a0 / math.sinh(k * H)
+    for _ in range(2):  # the mode is linear in s to O((ka0)²)
+        s *= a0 / mode(X - s * np.cosh(k * Y) * np.sin(k * X))
+    d["x"][:, 0] = X - s * np.cosh(k * Y) * np.sin(k * X)
+    d["x"][:, 1] = Y + s * np.sinh(k * Y) * np.cos(k * X)
+    sim.p.load(d)
+    return lambda: mode(sim.p.numpy()["x"][:, 0])
+
+
+def capillary_dispersion(cells_per_wavelength: int = 16, sets: dict | None = None, dt: float = 5e-3) -> dict:
+    """The discrete capillary dispersion relation, from one substep: a cosine wave at rest
+    (`capillary_wave`'s setup, a0 = 0.16Δx so that the surface stays between the same cells at every
+    resolution, no viscosity, gravity, position correction or sheet stage) moves in its first substep by
+    Δa = −½ω²a0·dt² (either advection: the leapfrog's first half kick, the trapezoid's half velocity), so
+    ω²/(σk³/ρ) = −2Δa/(a0·ω0²·dt²). dt = 5 ms is above the capillary limit at fine grids, harmless in one
+    step from rest (ω·dt ≤ 0.08), and keeps the particles' float32 displacement well above its rounding.
+    `sets={"kappa": "exact"}` replaces the solver's κ by the exact a0k²cos(kx) (what the step itself loses)."""
+    from .config import apply_overrides
+    from .materials import Liquid
+    from .scene import LiquidBody, Scene
+    from .shapes import Box
+    from .solver import Simulation
+    sets = dict(sets or {})
+    exact = sets.pop("kappa", "solver") == "exact"
+    lam, rho, sigma, H = 1.0, 1.0, 1.0, 1.0
+    k = 2 * math.pi / lam
+    a0 = 0.16 * lam / cells_per_wavelength
+    scene = Scene("capillary-dispersion", 2, (lam, 1.5 * lam), liquids=[LiquidBody(Box((0.0, 0.0), (lam, H)))],
+                  material=Liquid("wave", rho, 0.0, sigma))
+    prm = apply_overrides(SolverParams(gravity=0.0), {
+        "surface_tension.enabled": "true", "viscosity.enabled": "false", "correction.enabled": "false",
+        "sheets.enabled": "false", "pressure.volume_correction": "false", "pressure.density_correction": "0", **sets})
+    sim = Simulation(scene, prm, res=int(round(1.5 * cells_per_wavelength)))
+    amplitude = _wave_seed(sim, lam, H, a0)
+    if exact:
+        tension, fill = sim.tension, sim.tension.apply
+        nx, ny = sim.grid.res
+        xc = (np.arange(nx) + 0.5) * sim.grid.dx
+        kap = np.tile(a0 * k * k * np.cos(k * xc), ny).astype(np.float32)
+
+        def apply(pressure, kick):
+            fill(pressure, kick)
+            pressure.kappa.from_numpy(kap)
+        tension.apply = apply
+    a_start = amplitude()
+    sim.substep(dt)
+    om0_2 = sigma * k ** 3 / rho
+    return dict(case="capillary_dispersion", cells_per_wavelength=cells_per_wavelength, kappa="exact" if exact else "solver",
+                omega2_ratio=float(-2.0 * (amplitude() - a_start) / (a_start * om0_2 * dt * dt)))
+
+
 def capillary_wave(cells_per_wavelength: int = 16, nu: float = 0.01, tau_end: float = 25.0, a0: float = 0.01,
                    sets: dict | None = None) -> dict:
     """A small capillary wave on deep liquid against Prosperetti's (1981) exact initial-value solution
@@ -473,9 +543,8 @@ def capillary_wave(cells_per_wavelength: int = 16, nu: float = 0.01, tau_end: fl
 
     The liquid is λ deep (e^{-kH} = 0.2 %), the box λ wide with free-slip walls at the wave's crest
     and trough (x = 0, λ: the cosine mode's symmetry planes), so the viscous solve runs with
-    `viscosity.wall_slip=true`. The seeded flat lattice is mapped onto the wavy layer of height
-    h(X) = H + a0·cos(kX) by the area-preserving map x = X + a0/(kH)·sin(kX), y → y·h(X)/H, so every
-    particle keeps its area. The amplitude is the mode's projection of the liquid's area,
+    `viscosity.wall_slip=true`. The seeded flat lattice is displaced as the wave itself displaces
+    liquid (`_wave_seed`). The amplitude is the mode's projection of the liquid's area,
     a = (2/λ)∫∫ cos(kx) dA = (2/λ)·Σ_p A_p cos(k x_p), exact for area-carrying particles; it is
     read at every fourth row of the table up to ω0·t = `tau_end` and compared as RMS(a − a_ref)/a0;
     a damped cosine fitted to both gives the frequency's ratio and the two decay rates.
@@ -498,19 +567,7 @@ def capillary_wave(cells_per_wavelength: int = 16, nu: float = 0.01, tau_end: fl
     prm = apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true", "viscosity.enabled": "true",
                                                       "viscosity.wall_slip": "true", **(sets or {})})
     sim = Simulation(scene, prm, res=int(round(1.5 * cells_per_wavelength)))
-    d = sim.p.numpy()
-    x = d["x"]
-    X = x[:, 0].copy()
-    for _ in range(20):  # X + a0/(kH)·sin(kX) = x: the area-preserving map onto the wavy column
-        X -= (X + a0 / (k * H) * np.sin(k * X) - x[:, 0]) / (1.0 + a0 / H * np.cos(k * X))
-    x[:, 0] = X
-    x[:, 1] *= 1.0 + a0 * np.cos(k * X) / H
-    d["x"] = x
-    sim.p.load(d)
-    area = lam * H / sim.p.n
-
-    def amplitude():
-        return 2.0 / lam * area * float(np.cos(k * sim.p.numpy()["x"][:, 0]).sum())
+    amplitude = _wave_seed(sim, lam, H, a0)
 
     sel = ref["tau"] <= tau_end + 1e-9
     t_ref, a_ref = ref["t"][sel], ref["a"][sel] * (a0 / 0.01)  # linear theory: the table scales

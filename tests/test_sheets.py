@@ -157,6 +157,25 @@ def test_correction_spreads_a_clump_adds_no_volume_and_keeps_a_sheet_flat():
     assert np.abs(np.einsum("ij,ij->i", dxs[thin], normal)).max() < 1e-4 * np.abs(dxs[thin]).max()
 
 
+def test_the_correction_pushes_no_particle_into_a_domain_wall():
+    """A jittered block in the corner of floor and side wall: the springs of particles within r = d0 of a
+    wall have no neighbours beyond it, so their sum points into the wall; that component goes (the wall is
+    a mirror plane), the rest stays. Without the rule the floor row moved down and a capillary wave's
+    surface particles were pushed into its walls (a bump grew two cells from each)."""
+    rng = np.random.default_rng(7)
+    x = lattice(10, D0, [0, 0, 12 * DX])
+    x[:, :2] += 5 * D0                                  # rows from 0.5·d0 off the floor and the x = 0 wall
+    x += rng.uniform(-0.3 * D0, 0.3 * D0, x.shape) * [1, 1, 1]
+    dxc, before, _ = _corrected(x)
+    xs = before["x"]
+    for a in (0, 1):
+        near = xs[:, a] < D0
+        assert near.sum() >= 50
+        assert dxc[near, a].min() >= -1e-6 * D0, (a, dxc[near, a].min())     # nothing into the wall
+        assert np.abs(dxc[near, 2]).max() > 1e-3 * D0                      # along it they still move
+    assert np.abs(dxc).max() > 1e-2 * D0
+
+
 def test_insertion_fills_a_separating_gap_and_never_an_approaching_one():
     x, v, c = _gap_sheet(+1)
     p, cells, sh = analysed(x, v)

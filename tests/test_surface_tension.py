@@ -11,7 +11,7 @@ from taichi_sheets.scenes import load_scene
 from taichi_sheets.shapes import Sphere
 from taichi_sheets.solver import Simulation
 from taichi_sheets.surface_tension import capillary_dt, needed
-from taichi_sheets.validation import capillary_wave, oscillating_drop, static_drop
+from taichi_sheets.validation import capillary_dispersion, capillary_wave, oscillating_drop, static_drop
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -29,41 +29,60 @@ def test_oscillating_drop_mode_2_period(cells, bound):
     r = oscillating_drop(2, cells)
     print(r)
     # Rayleigh's ω² = 6σ/(ρR³), the issue's 3 % at 16 cells per diameter and 1.5 % at 32. Measured with
-    # heights and the sharp κ filter (2D's default): 1.3 % / 1.2 % long; with the flat filter 3.5 % / 2.0 %
+    # heights and the dispersion κ filter (2D's default since session 23): 0.05 % / 0.4 % long; with the
+    # sharp filter (κ right, the step's own loss left) 1.3 % / 1.2 %; with the flat filter 3.5 % / 2.0 %
     # (its f'(1) = 0 leaves the five-column fit's 1 − 0.37θ² and the B-spline's sinc³ in κ), two box passes
     # 5.8 % / 3.3 %. 3D (flat) 2.4 % at 16, within the issue's 5 %
     assert abs(r["period_error"]) <= bound, r
 
 
+@pytest.mark.parametrize("cells", [16, 24])
+def test_the_discrete_capillary_dispersion_is_sigma_k3_over_rho(cells):
+    """A cosine surface at rest, one substep (`validation.capillary_dispersion`): ω²/(σk³/ρ) of the whole
+    discrete chain (heights, κ filter, ghost-fluid projection, G2P, advection) within 1 %. Measured with
+    the dispersion filter (2D's default): 0.963 / 0.9945 / 1.005 / 1.002 at 12 / 16 / 24 / 32 cells per
+    wavelength; with the sharp filter 0.909 / 0.959 / 0.987 / 0.991; with the exact κ 0.940 / 0.965 /
+    0.986 / 0.990 (the step's own loss, 1 − 0.21(kΔx)², which the dispersion filter was fitted to undo)."""
+    r = capillary_dispersion(cells)
+    print(r)
+    assert abs(r["omega2_ratio"] - 1.0) <= 0.01, r
+    if cells == 16:
+        sharp = capillary_dispersion(16, {"surface_tension.smoothing_filter": "sharp"})["omega2_ratio"]
+        exact = capillary_dispersion(16, {"kappa": "exact"})["omega2_ratio"]
+        print(sharp, exact)
+        assert sharp < 0.97 and 0.955 <= exact <= 0.975, (sharp, exact)
+
+
 def test_capillary_wave_follows_prosperettis_solution():
     """Tension and viscosity together against Prosperetti (1981), 16 cells per wavelength, with the solver's
-    defaults (trapezoid, FLIP). Measured: RMS/a0 0.28, frequency 7 % low (0.35 and 11 % with the flat κ
-    filter, whose κ reads 0.92 of this wave's; the sharp filter's 0.99 leaves the jump's own 3.5 % low ω² on
-    the first substep with the exact κ, and the run loses 3 % more), decay 1.8/s against 0.70/s (the
-    surface's PIC fraction α = 0.5 averages the wave's strain away; 0.66/s and RMS/a0 0.22 with
-    surface_tension.flip_alpha_surface=0.95). With the tension jump taken in both halves of the split
-    projection (the bug before session 6) the wave ran 1.4× too fast."""
+    defaults (trapezoid, FLIP). Measured: RMS/a0 0.25, frequency 6 % low, decay 1.73/s against 0.70/s (the
+    surface's PIC fraction α = 0.5 averages the wave's strain away and takes its frequency with it: with
+    APIC, below, ω is within 1 %). Before session 23 (the sharp κ filter, the column seed) 0.28 and 7 % low.
+    With the tension jump taken in both halves of the split projection (the bug before session 6) the wave
+    ran 1.4× too fast."""
     r = capillary_wave(16, 0.01)
     print({k: v for k, v in r.items() if k not in ("t", "a", "a_ref")})
     assert abs(r["a_initial_over_a0"] - 1.0) < 1e-3, r
     assert 0.9 <= r["omega_ratio"] <= 1.05, r
     assert r["decay_ref_per_s"] <= r["decay_per_s"] <= 3.0 * r["decay_ref_per_s"], r
-    assert r["rms_over_a0"] <= 0.32, r
+    assert r["rms_over_a0"] <= 0.3, r
 
 
-@pytest.mark.parametrize("cells, rms", [(16, 0.12), pytest.param(32, 0.065, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("cells, rms", [(16, 0.05), pytest.param(32, 0.01, marks=pytest.mark.slow)])
 def test_capillary_wave_with_the_leapfrog_and_apic(cells, rms):
-    """The same wave with `advection=leapfrog, transfer=apic` (what the tension scenes run): APIC's affine
-    velocity keeps the wave's strain through the surface's PIC share, and the leapfrog adds no energy
-    (with APIC and the trapezoid the wave decays at 0.51/s, under the reference's 0.70: the trapezoid's
-    gain shows once the transfer no longer hides it). Measured: RMS/a0 0.105 at 16 cells per wavelength
-    (ω 0.979, decay 0.82/s), 0.056 at 32 (ω 1.003, decay 0.674/s against 0.699): first order, towards
-    the issue's 0.05 at 16, which is NOT met (the jump's own ω is 2 % low there)."""
+    """The same wave with `advection=leapfrog, transfer=apic`: APIC's affine velocity keeps the wave's strain
+    through the surface's PIC share, and the leapfrog adds no energy (with APIC and the trapezoid the wave
+    decayed at 0.51/s, under the reference's 0.70: the trapezoid's gain shows once the transfer no longer
+    hides it). The issue's target, RMS/a0 ≤ 0.05 at 16 cells per wavelength. Measured (session 23): 0.391 /
+    0.035 / 0.005 at 8 / 16 / 32 (ω 0.886 / 0.992 / 1.0005, decay 1.01 / 0.77 / 0.695 per s against
+    0.699); VOF (Gerris, Popinet 2009) 0.14 / 0.019 / 0.006. Before session 23: 0.105 / 0.056 at 16 / 32,
+    from the step's own 4 % low ω² (the dispersion filter), the position correction pushing the surface
+    into the walls (its wall rule) and the one-sided κ average at the walls (folded now)."""
     r = capillary_wave(cells, 0.01, sets={"advection": "leapfrog", "transfer": "apic"})
     print({k: v for k, v in r.items() if k not in ("t", "a", "a_ref")})
     assert r["rms_over_a0"] <= rms, r
-    assert abs(r["omega_ratio"] - 1.0) <= (0.03 if cells == 16 else 0.01), r
-    assert abs(r["decay_per_s"] / r["decay_ref_per_s"] - 1.0) <= (0.3 if cells == 16 else 0.1), r
+    assert abs(r["omega_ratio"] - 1.0) <= (0.015 if cells == 16 else 0.005), r
+    assert abs(r["decay_per_s"] / r["decay_ref_per_s"] - 1.0) <= (0.15 if cells == 16 else 0.05), r
 
 
 def test_drops_near_walls_stay_where_they_are():
