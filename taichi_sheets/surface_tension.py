@@ -304,14 +304,16 @@ SHARP = (67.0 / 60.0, 149.0 / 60.0, -156.0 / 60.0)
 # jump into less acceleration than σk³/ρ: the ghost-fluid projection's Dirichlet-to-Neumann map reads
 # 2·tanh(k'Δx/2)/Δx ≈ k(1 − θ²/6) of the liquid's pressure mode, and G2P and the advection interpolate it
 # multilinearly (sinc²(θ/2) ≈ 1 − θ²/12). Measured as the first substep's ω²/(σk³/ρ) of a cosine surface with
-# the exact κ (`validation.capillary_dispersion`, 12–48 cells per wavelength): 1 − 0.209θ², 0.967 at 16 cells
-# per wavelength, and with SHARP's κ the whole chain 0.963 (the wave's ω 1.9 % low, which is what its
-# long run read). The cubic with SHARP's zeros fitted (minimax over 16–64 cells per wavelength) to
-# 1/(heights' response × that loss): f = (16a + 35a² − 39a³)/12 = a(a + ⅓)(4 − 13a/4); the chain within
-# 0.5 % of 1 from 16 to 64 cells (0.96 at 12, 0.79 at 8), f peaks at 1.27 near a = 0.78. Only where κ came
-# from heights: a surface with liquid under it, the case that loss was measured on. Elsewhere (thin
-# sheets, a wall in the way) SHARP: with DISPERSION there, a sheet one cell thick retracted at 0.67 of
-# Taylor–Culick's speed instead of 0.75.
+# the exact κ (`validation.capillary_dispersion`, 12–48 cells per wavelength): 1 − 0.209θ², 0.965 at 16 cells
+# per wavelength, and with SHARP's κ the whole chain 0.959 (the wave's ω 2 % low, which is what its long
+# run read). The cubic with SHARP's zeros fitted (minimax over 16–64 cells per wavelength) to
+# 1/(heights' response × that loss): f = (16a + 35a² − 39a³)/12 = a(a + ⅓)(4 − 13a/4); predicted within
+# 0.5 % of 1 from 16 to 64 cells (0.96 at 12, 0.79 at 8), measured 0.963 / 0.9945 / 1.005 / 1.002 at 12 /
+# 16 / 24 / 32; f peaks at 1.27 near a = 0.78. Only where κ came from heights: a surface with liquid
+# under it, the case that loss was measured on. Elsewhere (thin sheets, a wall in the way) SHARP: with
+# DISPERSION there too, a sheet one cell thick retracted at 0.67 of Taylor–Culick's speed instead of 0.75.
+# Fitted to a flat surface: small drops lose less and are over-lifted (2D mode 2 at 8 cells per diameter
+# 8.8 % short, SHARP 3.8 %; at 16 and 32 0.05 and 0.4 % long, SHARP 1.3 and 1.1 %).
 DISPERSION = (16.0 / 12.0, 35.0 / 12.0, -39.0 / 12.0)
 
 
