@@ -493,6 +493,22 @@ def _wave_seed(sim, lam: float, H: float, a0: float):
     return lambda: mode(sim.p.numpy()["x"][:, 0])
 
 
+def _wave_sim(cells_per_wavelength: int, a0: float, nu: float, sets: dict):
+    """The capillary wave's box (λ = H = 1 m, 1.5 λ tall, σ/ρ = 1 m³/s², kinematic viscosity ν, no gravity,
+    tension on), seeded by `_wave_seed`: the simulation and its amplitude reader."""
+    from .config import apply_overrides
+    from .materials import Liquid
+    from .scene import LiquidBody, Scene
+    from .shapes import Box
+    from .solver import Simulation
+    lam, rho, sigma, H = 1.0, 1.0, 1.0, 1.0
+    scene = Scene("capillary-wave", 2, (lam, 1.5 * lam), liquids=[LiquidBody(Box((0.0, 0.0), (lam, H)))],
+                  material=Liquid("wave", rho, rho * nu, sigma))
+    prm = apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true", **sets})
+    sim = Simulation(scene, prm, res=int(round(1.5 * cells_per_wavelength)))
+    return sim, _wave_seed(sim, lam, H, a0)
+
+
 def capillary_dispersion(cells_per_wavelength: int = 16, sets: dict | None = None, dt: float = 5e-3) -> dict:
     """The discrete capillary dispersion relation, from one substep: a cosine wave at rest
     (`capillary_wave`'s setup, a0 = 0.16Δx so that the surface stays between the same cells at every
@@ -501,23 +517,13 @@ def capillary_dispersion(cells_per_wavelength: int = 16, sets: dict | None = Non
     ω²/(σk³/ρ) = −2Δa/(a0·ω0²·dt²). dt = 5 ms is above the capillary limit at fine grids, harmless in one
     step from rest (ω·dt ≤ 0.08), and keeps the particles' float32 displacement well above its rounding.
     `sets={"kappa": "exact"}` replaces the solver's κ by the exact a0k²cos(kx) (what the step itself loses)."""
-    from .config import apply_overrides
-    from .materials import Liquid
-    from .scene import LiquidBody, Scene
-    from .shapes import Box
-    from .solver import Simulation
     sets = dict(sets or {})
     exact = sets.pop("kappa", "solver") == "exact"
-    lam, rho, sigma, H = 1.0, 1.0, 1.0, 1.0
-    k = 2 * math.pi / lam
-    a0 = 0.16 * lam / cells_per_wavelength
-    scene = Scene("capillary-dispersion", 2, (lam, 1.5 * lam), liquids=[LiquidBody(Box((0.0, 0.0), (lam, H)))],
-                  material=Liquid("wave", rho, 0.0, sigma))
-    prm = apply_overrides(SolverParams(gravity=0.0), {
-        "surface_tension.enabled": "true", "viscosity.enabled": "false", "correction.enabled": "false",
-        "sheets.enabled": "false", "pressure.volume_correction": "false", "pressure.density_correction": "0", **sets})
-    sim = Simulation(scene, prm, res=int(round(1.5 * cells_per_wavelength)))
-    amplitude = _wave_seed(sim, lam, H, a0)
+    rho, sigma, k = 1.0, 1.0, 2 * math.pi
+    a0 = 0.16 / cells_per_wavelength
+    sim, amplitude = _wave_sim(cells_per_wavelength, a0, 0.0, {
+        "viscosity.enabled": "false", "correction.enabled": "false", "sheets.enabled": "false",
+        "pressure.volume_correction": "false", "pressure.density_correction": "0", **sets})
     if exact:
         tension, fill = sim.tension, sim.tension.apply
         nx, ny = sim.grid.res
@@ -551,23 +557,14 @@ def capillary_wave(cells_per_wavelength: int = 16, nu: float = 0.01, tau_end: fl
     """
     from scipy.optimize import curve_fit
 
-    from .config import apply_overrides
-    from .materials import Liquid
-    from .scene import LiquidBody, Scene
-    from .shapes import Box
-    from .solver import Simulation
     if nu not in (0.01, 0.001):
         raise ValueError(f"nu = {nu}: the reference tables are for ν = 0.01 and 0.001 m²/s")
     ref = reference.load(f"prosperetti1981_onefluid_lambda1_sigma1_rho1_nu{nu:g}_a0.01.csv")
     t_start = time.perf_counter()
-    lam, rho, sigma, H = 1.0, 1.0, 1.0, 1.0
+    lam, rho, sigma = 1.0, 1.0, 1.0
     k = 2 * math.pi / lam
-    scene = Scene("capillary-wave", 2, (lam, 1.5 * lam), liquids=[LiquidBody(Box((0.0, 0.0), (lam, H)))],
-                  material=Liquid("wave", rho, rho * nu, sigma))
-    prm = apply_overrides(SolverParams(gravity=0.0), {"surface_tension.enabled": "true", "viscosity.enabled": "true",
-                                                      "viscosity.wall_slip": "true", **(sets or {})})
-    sim = Simulation(scene, prm, res=int(round(1.5 * cells_per_wavelength)))
-    amplitude = _wave_seed(sim, lam, H, a0)
+    sim, amplitude = _wave_sim(cells_per_wavelength, a0, nu, {"viscosity.enabled": "true",
+                                                               "viscosity.wall_slip": "true", **(sets or {})})
 
     sel = ref["tau"] <= tau_end + 1e-9
     t_ref, a_ref = ref["t"][sel], ref["a"][sel] * (a0 / 0.01)  # linear theory: the table scales
