@@ -254,6 +254,7 @@ class Adaptive:
         if p.n == 0 or (self.steps - 1) % prm.interval:
             self.last = dict(n_merged=0, n_split=0)
             return 0, 0
+        cells.require_fresh(p, "adaptive sampling (Alg. 2)")
         self._ensure(p.capacity)
         self.zones()
         n = p.n
@@ -272,6 +273,8 @@ class Adaptive:
                            self.d0, ti.Vector(L), self.seed, self.steps)
             p.n = n + extra
         self.last = dict(n_merged=int(merged), n_split=int(split))
+        if merged or split:
+            cells.stale("adaptive sampling (merged pairs move to their centre, children within r)")
         return int(merged), int(split)
 
     def fill_deep(self, p) -> None:

@@ -339,7 +339,8 @@ class Correction:
     def apply(self, p, cells, nrm, dt: float, speed: float = float("inf")) -> None:
         """Springs from the sorted positions, velocity re-sampling, then the move (all from one
         snapshot, so the result does not depend on the order of particles). `nrm`: the outward
-        normals of this snapshot's surface particles (`Sheets.nrm`); `speed`: max|u| (m/s)."""
+        normals of this snapshot's surface particles (`Anisotropy.nrm`); `speed`: max|u| (m/s)."""
+        cells.require_fresh(p, "the position correction")
         self._ensure(p.capacity)
         g, prm = self.grid, self.prm
         d0 = 0.5 * g.dx
@@ -353,3 +354,4 @@ class Correction:
                                   cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
                                   prm.resample_radius, self.dxc, self.vnew)
         _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)
+        cells.moved_by(d0 * p.level_max ** (1.0 / self.dim), "the position correction")  # |Δx| ≤ r_i (_limit)

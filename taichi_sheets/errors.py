@@ -8,3 +8,9 @@ class ConfigError(ValueError):
 
 class SimulationError(RuntimeError):
     """The simulation itself failed (NaN, blow-up). The message carries a hint; exit status 1."""
+
+
+class SortError(SimulationError):
+    """A stage relied on the cell sort (SPEC §14) while it no longer held: particles moved further
+    than a stage declared, moved since the sort where a gather needs the snapshot, or a level
+    the P2G stencil was not built for. A bug in a stage, not in the scene (exit status 1)."""

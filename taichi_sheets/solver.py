@@ -19,6 +19,7 @@ from .neighbors import CellSort
 from .particles import ATTRS, DEAD, EMITTED, LIQUID_SHIFT, Particles
 from .pressure import PressureSolver
 from .scene import Scene
+from .anisotropy import Anisotropy
 from .sheets import Sheets
 from .shapes import union_sdf
 
@@ -103,7 +104,8 @@ class Simulation:
         if params.advection == "leapfrog":  # the surface of a thin liquid cell at its centre (pressure._theta)
             self.pressure.theta_thin = params.pressure.theta_min
         self.sources = [NozzleSource(e, self.d0, params.jitter, self.seed, i) for i, e in enumerate(scene.emitters)]
-        self.sheets = Sheets(self.dim, self.grid, params.sheets, self.seed)
+        self.anisotropy = Anisotropy(self.dim, self.grid, params.sheets)          # Eq. 12, 17–20
+        self.sheets = Sheets(self.dim, self.grid, params.sheets, self.anisotropy, self.seed)  # Alg. 1, Eq. 24
         mat = scene.material
         self.mus = scene.viscosities()                               # per liquid (particle flags' index)
         self.viscous, self.viscosity_reason = viscosity.needed(
@@ -239,11 +241,10 @@ class Simulation:
                     self.cells_sort.sort(p, dead=merged)               # drops the merged-away, bins the children
                 self._frame_counts["n_merged"] += merged
                 self._frame_counts["n_split"] += split
-        n_sorted = p.n
         self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
         with self._stage("p2g"):                                       # Eq. 11 (+ Eq. 15 mass)
             transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, level_max=p.level_max,
-                         moved=prm.correction.enabled, n_sorted=n_sorted, affine=p.affine)
+                         affine=p.affine)
         with self._stage("classify"):
             classify(g, prm.alpha_liquid)                              # Eq. 15
             if self.adaptive is not None:
@@ -287,6 +288,7 @@ class Simulation:
                          prm.surface_tension.flip_alpha_surface if self.tension is not None else None,
                          affine=p.affine)
         with self._stage("advect"):
+            self.cells_sort.stale("the density shift and advection")   # the next substep sorts again
             if shift:
                 advection.shift(p, g, g.uw)
             advection.advect(p, g, dt, prm.advection)                  # RK2, push out of solids
@@ -313,7 +315,7 @@ class Simulation:
         if not (prm.sheets.enabled or prm.correction.enabled):
             return
         with self._stage("anisotropy"):
-            sh.analyse(p, self.cells_sort)                             # Eq. 12, 17–20
+            self.anisotropy.analyse(p, self.cells_sort)                # Eq. 12, 17–20
         removed = inserted = 0
         if prm.sheets.enabled:
             with self._stage("sheets"):
@@ -321,7 +323,8 @@ class Simulation:
                 sh.select(p, self.cells_sort)                          # Alg. 1, Eq. 21–23
         if prm.correction.enabled:
             with self._stage("correction"):
-                self.correction.apply(p, self.cells_sort, sh.nrm, dt, self._speed)  # §4 springs, re-sampling
+                self.correction.apply(p, self.cells_sort, self.anisotropy.nrm, dt,  # §4 springs,
+                                      self._speed)                          # re-sampling
         if prm.sheets.enabled:
             with self._stage("sheets"):
                 inserted = sh.append(p)
@@ -381,7 +384,7 @@ class Simulation:
             "volume": self.pressure.last.get("volume", 0.0), "max_speed": self._speed,
             "max_cfl": self._frame_cfl, "cg_iters": iters,
             "cg_residual": self.pressure.last.get("residual", 0.0), "n_emitted": self.counters["emitted"],
-            "n_thin": self.sheets.n_thin() if self.p.n and (self.params.sheets.enabled or
+            "n_thin": self.anisotropy.n_thin() if self.p.n and (self.params.sheets.enabled or
                                                            self.params.correction.enabled) else 0,
             **self._take_frame_counts(),
             **({"n_per_level": self.adaptive.level_counts(self.p)} if self.adaptive is not None else {}),

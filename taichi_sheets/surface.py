@@ -198,12 +198,12 @@ class Surface:
         return m
 
 
-def particle_fields(p, sheets, cells) -> tuple:
+def particle_fields(p, aniso, cells) -> tuple:
     """Refresh the anisotropy of the current particles (sort + Eq. 12, 17–19) and return the arrays
     the surface needs."""
     cells.sort(p)
-    sheets.analyse(p, cells)
-    return p.n, p.x, sheets.rho, p.stretch, p.axes, cells
+    aniso.analyse(p, cells)
+    return p.n, p.x, aniso.rho, p.stretch, p.axes, cells
 
 
 class Reconstructor:
@@ -216,13 +216,13 @@ class Reconstructor:
         from .grid import Grid
         from .neighbors import CellSort
         from .particles import Particles
-        from .sheets import Sheets
+        from .anisotropy import Anisotropy
         self.size = np.asarray(size, float)
         res = tuple(int(round(s / dx)) for s in self.size)
         self.grid = Grid(3, res, dx)
         self.p = Particles(3, 1024)
         self.cells = CellSort(3, res, dx)
-        self.sheets = Sheets(3, self.grid, SheetParams())
+        self.aniso = Anisotropy(3, self.grid, SheetParams())
         self.surf = Surface(dx, self.size, params, calibrate)
 
     def __call__(self, x_np: np.ndarray, mesh: bool = True):
@@ -232,7 +232,7 @@ class Reconstructor:
         p.reserve(len(x_np))
         p.add(x_np, np.zeros_like(x_np))
         surf = self.surf
-        f = surf.compute(*particle_fields(p, self.sheets, self.cells)) if p.n else np.zeros(surf.nres, np.float32)
+        f = surf.compute(*particle_fields(p, self.aniso, self.cells)) if p.n else np.zeros(surf.nres, np.float32)
         return surf, f, (surf.mesh(f) if mesh else None)
 
 

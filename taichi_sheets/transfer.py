@@ -257,17 +257,19 @@ def spread_cells(level_max: int, dim: int) -> int:
     return 2 * int(math.ceil(0.5 * level_max ** (1.0 / dim) - 1e-6)) + 1
 
 
-def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, moved: bool = False,
-        n_sorted: int | None = None, affine: bool = False) -> None:
+def p2g(p, cells, grid, support: float, atomic: bool, level_max: int = 1, affine: bool = False) -> None:
     """Eq. 11 on every face, cell masses (Eq. 15) and the density level set; faces left without a
     particle are marked invalid for extrapolation.
 
-    `cells` bins the first `n_sorted` particles (default: all); the rest were appended since and
-    are scattered after them. `moved`: particles may lie up to one cell outside the cell they are
-    binned in (the position correction moves them at most one particle radius, ≤ Δx up to ℓ = 8),
-    so the slabs widen by a cell on each side: the sheet stage then needs no second sort."""
+    `cells` bins the first `cells.n_sorted` particles; the rest were appended since and are
+    scattered after them. Where a stage declared that binned particles moved (the position
+    correction: at most one particle radius, ≤ Δx up to ℓ = 8) they may lie a cell outside their
+    bins, so the slabs widen by a cell on each side: the sheet stage then needs no second sort.
+    `cells.check` measures both that and that no level exceeds `level_max`, the stencil's."""
     dim = grid.dim
-    n_sorted = p.n if n_sorted is None else n_sorted
+    moved = cells.reach() > 0
+    cells.check(p, (1 << 30) if atomic else int(moved), level_max, "P2G")
+    n_sorted = cells.n_sorted
     S, merged = stencil(support, level_max, dim), level_max > 1
     SC = spread_cells(level_max, dim)
     reach = max(STENCIL_REACH, (S + 1) // 2) + (1 if moved else 0)

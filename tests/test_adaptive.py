@@ -73,7 +73,8 @@ def test_merging_then_splitting_conserves_mass_momentum_and_the_centre_of_mass(d
 def test_a_merged_particles_p2g_weights_cover_its_radius(dim):
     """One level-ℓ_max particle: P2G must reach every face within its support 1.4·Δx·ℓ^(1/d) and its
     Eq. 15 mass must cover the cube of side 2r it stands for (2^d cells' worth). With the unit
-    stencil (level_max = 1, what `substep` passed before) the support is cut: that check fails."""
+    stencil (level_max = 1, what `substep` passed before) the support would be cut: `CellSort.check`
+    (the largest level against the stencil's) refuses it."""
     res = (12,) * dim
     dx = 0.1 / 12
     g = Grid(dim, res, dx)
@@ -101,8 +102,9 @@ def test_a_merged_particles_p2g_weights_cover_its_radius(dim):
     assert ok
     assert abs(cm.sum() - lmax) < 1e-5 and np.count_nonzero(cm > 1e-6) == 3 ** dim
     assert cm.max() <= lmax / 2 ** dim + 1e-6  # spread (≤ ½ of the cube per axis in a cell), not a point
-    ok_cut, _ = covered(1)
-    assert not ok_cut
+    from taichi_sheets.errors import SortError
+    with pytest.raises(SortError, match=f"level {lmax} but the stencil covers level 1"):
+        covered(1)  # the unit stencil would cut the support: the sort's invariant check refuses it
 
 
 @pytest.mark.parametrize("dim,res", [(2, 32), (3, 16)])

@@ -10,6 +10,7 @@ from taichi_sheets.grid import Grid
 from taichi_sheets.neighbors import CellSort
 from taichi_sheets.particles import INSERTED, SURFACE, THIN, Particles
 from taichi_sheets.scenes import load_scene
+from taichi_sheets.anisotropy import Anisotropy
 from taichi_sheets.sheets import Sheets
 from taichi_sheets.solver import Simulation
 from taichi_sheets.validation import free_sheet
@@ -27,8 +28,8 @@ def analysed(x, v=None, res=24, dim=3, params=SheetParams()):
     p.add(x, np.zeros_like(x) if v is None else v)
     cells = CellSort(dim, grid.res, DX)
     cells.sort(p)
-    sh = Sheets(dim, grid, params)
-    sh.analyse(p, cells)
+    sh = Sheets(dim, grid, params, Anisotropy(dim, grid, params))
+    sh.aniso.analyse(p, cells)
     return p, cells, sh
 
 
@@ -74,7 +75,7 @@ def test_sparse_isotropic_lattice_has_equal_sigma_and_block_interior_is_not_thin
     inner = np.max(np.abs(d["x"] - c), axis=1) < 4 * D0 - 1e-9
     assert not np.any(d["flags"] & THIN)
     assert not np.any(d["flags"][inner] & SURFACE)
-    assert np.all(sh.rho.to_numpy()[: p.n][inner] > 0.9)
+    assert np.all(sh.aniso.rho.to_numpy()[: p.n][inner] > 0.9)
 
 
 def test_pool_on_the_floor_is_neither_surface_nor_thin_at_the_walls():
@@ -107,10 +108,10 @@ def _corrected(x, level_max=1):
     from taichi_sheets.correction import Correction
     p, cells, sh = analysed(x)
     before = p.numpy()
-    nrm = sh.nrm.to_numpy()[: p.n]
+    nrm = sh.aniso.nrm.to_numpy()[: p.n]
     p.level_max = level_max  # > 1 takes the general (per-pair tested) spring loop
     c = Correction(3, sh.grid, CorrectionParams())
-    c.apply(p, cells, sh.nrm, 0.1 / CorrectionParams().stiffness)
+    c.apply(p, cells, sh.aniso.nrm, 0.1 / CorrectionParams().stiffness)
     return c.dxc.to_numpy()[: p.n], before, nrm
 
 
@@ -204,7 +205,7 @@ def test_insertion_fills_a_separating_gap_and_never_an_approaching_one():
             sheets_mod.BRUTE_CANDIDATES = old
         c_ = sh.cand
         acc = sh.cacc.to_numpy()[: c_.n].astype(bool)
-        accepted[limit] = set(zip(c_.level.to_numpy()[: c_.n][acc], c_.flags.to_numpy()[: c_.n][acc]))
+        accepted[limit] = set(zip(c_.pi.to_numpy()[: c_.n][acc], c_.pj.to_numpy()[: c_.n][acc]))
     assert accepted[0] == accepted[10 ** 9] and len(accepted[0]) == k
     x, v, c = _gap_sheet(-1)
     p, cells, sh = analysed(x, v)
@@ -236,7 +237,7 @@ def test_skipped_particles_are_interior_and_the_gathered_density_is_eq12():
     (ρ < 0.6; a one-layer sheet reads ≈ 0.2), and almost none (< 0.2 %) at or below α_∂Ω. The
     gathered densities (fused, and the band's shared 4-particle gathers) match a plain
     one-particle Eq. 12 gather away from the walls, and skipping changes no flag but those few."""
-    import taichi_sheets.sheets as S
+    import taichi_sheets.anisotropy as S
     from taichi_sheets.density import Density
     sim = Simulation(load_scene("drop", dim=3), SolverParams(surface_tension=NO_TENSION), res=24)
     for f in range(4):   # the drop has hit the pool
@@ -244,17 +245,17 @@ def test_skipped_particles_are_interior_and_the_gathered_density_is_eq12():
     sim.cells_sort.sort(sim.p)
     d = sim.p.numpy()
     flags0 = d["flags"].copy()
-    sim.sheets.analyse(sim.p, sim.cells_sort, exact=True)   # everyone gathered: Eq. 12 everywhere
+    sim.anisotropy.analyse(sim.p, sim.cells_sort, exact=True)   # everyone gathered: Eq. 12 everywhere
     n = sim.p.n
-    rho = sim.sheets.rho.to_numpy()[:n].copy()
+    rho = sim.anisotropy.rho.to_numpy()[:n].copy()
     fl_exact = sim.p.flags.to_numpy()[:n].copy()
     ref = Density(3, sim.dx).compute(sim.p, sim.cells_sort, sim.grid).to_numpy()[:n]  # no wall images
-    h = sim.sheets.h
+    h = sim.anisotropy.h
     away = np.all((d["x"] > h) & (d["x"] < np.array(sim.grid.size) - h), axis=1)
     assert away.sum() > 1000
     assert np.abs(rho[away] - ref[away]).max() < 1e-5
     res = np.array(sim.cells)
-    co = sim.sheets.coarse.to_numpy()[: res.prod()].reshape(res[::-1])  # [z, y, x]
+    co = sim.anisotropy.coarse.to_numpy()[: res.prod()].reshape(res[::-1])  # [z, y, x]
     g = np.clip(d["x"] / sim.dx - 0.5, 0, res - 1)       # the kernel's multilinear read at x_i
     base = np.minimum(np.floor(g).astype(int), res - 2)
     fr = g - base
@@ -269,11 +270,56 @@ def test_skipped_particles_are_interior_and_the_gathered_density_is_eq12():
     missed = skipped & (rho <= sim.params.sheets.alpha_surface)
     assert missed.mean() < 2e-3
     sim.p.flags.from_numpy(np.concatenate([flags0, sim.p.flags.to_numpy()[n:]]))
-    sim.sheets.analyse(sim.p, sim.cells_sort)
-    rho_n = sim.sheets.rho.to_numpy()[:n]
+    sim.anisotropy.analyse(sim.p, sim.cells_sort)
+    rho_n = sim.anisotropy.rho.to_numpy()[:n]
     fl_n = sim.p.flags.to_numpy()[:n]
     assert np.abs(rho_n[~skipped] - rho[~skipped]).max() < 1e-6
     assert np.array_equal(fl_n[~missed], fl_exact[~missed])
+
+
+@pytest.mark.parametrize("scene,dim,res,frames", [("crown", 3, 24, 8), ("crown", 2, 64, 8), ("drop", 3, 16, 6)])
+def test_the_fast_anisotropy_tiers_match_the_plain_reference(scene, dim, res, frames):
+    """`Anisotropy.analyse` (coarse skip, fused and grouped gathers, walls compiled apart) against
+    `Anisotropy.reference` (every pair, every wall image, Eq. 12 and 17–20 as written) on a crown
+    (a film on the floor: the walls' images decide SURFACE and THIN there; inserted particles' nearest
+    neighbours) and on a drop with merged particles. With nothing skipped they agree to float32
+    rounding; with the skip, flags differ only where a skipped particle was surface (≤ 0.2 %)."""
+    sc = load_scene(scene, dim=dim)
+    sim = Simulation(sc, SolverParams(), res=res)
+    for _ in range(frames):
+        sim.step(1 / sc.fps)
+    p, an = sim.p, sim.anisotropy
+    sim.cells_sort.sort(p, dead=sim._dead)
+    sim._dead, n = 0, p.n
+    flags0 = p.flags.to_numpy()
+    keep = SURFACE | THIN
+
+    def run(how):
+        p.flags.from_numpy(flags0)
+        how()
+        return (an.rho.to_numpy()[:n].copy(), p.flags.to_numpy()[:n] & keep, p.stretch.to_numpy()[:n],
+                p.axes.to_numpy()[:n], an.nrm.to_numpy()[:n], an.near_d2.to_numpy()[:n], flags0[:n] & INSERTED > 0)
+
+    ref = run(lambda: an.reference(p))
+    fast = run(lambda: an.analyse(p, sim.cells_sort, exact=True))
+    surf = ref[1] & SURFACE > 0
+    assert surf.sum() > 200 and surf.mean() < 0.9
+    assert np.abs(fast[0] - ref[0]).max() < 1e-5
+    assert np.array_equal(fast[1], ref[1])
+
+    def shape(r):  # axes diag(σ/σ1) axesᵀ: free of the eigenvectors' signs and of equal eigenvalues
+        return np.einsum("nij,nj,nkj->nik", r[3][surf], r[2][surf], r[3][surf])
+    assert np.abs(shape(fast) - shape(ref)).max() < 1e-5
+    assert np.abs(fast[4][surf] - ref[4][surf]).max() < 1e-5
+    ins = ref[6]
+    if scene == "crown" and dim == 3:
+        assert ins.sum() > 100
+    assert np.allclose(fast[5][ins], ref[5][ins], rtol=1e-6)   # Eq. 24's nearest, for the inserted
+    default = run(lambda: an.analyse(p, sim.cells_sort))
+    skipped = np.abs(default[0] - ref[0]) > 1e-5
+    assert ref[0][skipped].min() > 0.6 if skipped.any() else True
+    differ = default[1] != ref[1]
+    assert np.all(skipped[differ]) and differ.mean() <= 2e-3
 
 
 def _free_sheet(insert: bool, correction: bool = True, steps: int = 60):
@@ -314,6 +360,54 @@ def test_bad_sheet_parameters_name_themselves():
     assert dataclasses.asdict(prm)["sheets"]["beta_min"] == 0.8
 
 
+def test_the_sort_invariant_check_fires_when_a_stage_moves_particles_too_far():
+    """SPEC §14: gathers need the sorted snapshot itself, P2G's slabs a cell of declared drift at
+    most, measured against the bins; a stage that moves particles further than it declares, or
+    without declaring, is caught before P2G scatters them into the wrong slab."""
+    from taichi_sheets import transfer
+    from taichi_sheets.errors import SortError
+    sim = _splash(dim=2, res=48)
+    sim.step(1 / 1000.0)
+    p, cs, g, dx = sim.p, sim.cells_sort, sim.grid, sim.dx
+
+    def fresh():
+        cs.sort(p, dead=sim._dead)
+        sim._dead = 0
+        return p.x.to_numpy()
+
+    def p2g():
+        transfer.p2g(p, cs, g, 1.4, False)
+
+    x = fresh()
+    p2g()                                                  # as sorted: fine
+    shift = np.zeros_like(x)
+    shift[: p.n, 0] = 0.4 * dx
+    p.x.from_numpy(x + shift)
+    cs.moved_by(0.5 * dx, "a test stage")
+    p2g()                                                  # within the declared half cell: fine
+    with pytest.raises(SortError, match="a test stage"):
+        sim.anisotropy.analyse(p, cs)                      # a gather needs the snapshot itself
+    x = fresh()
+    far = x.copy()
+    far[7, 0] += 2.5 * dx
+    p.x.from_numpy(far)
+    cs.moved_by(0.5 * dx, "a test stage")
+    with pytest.raises(SortError, match="further than it declared"):
+        p2g()
+    x = fresh()
+    p.x.from_numpy(x + 2.0 * shift)                        # 0.8 Δx, undeclared: some cross a cell
+    with pytest.raises(SortError, match="cells from the cell it was sorted into"):
+        p2g()
+    fresh()
+    cs.moved_by(1.5 * dx, "a test stage")
+    with pytest.raises(SortError, match="declared to move up to"):
+        p2g()
+    fresh()
+    cs.stale("advection")
+    with pytest.raises(SortError, match="advection"):
+        p2g()
+
+
 @pytest.mark.parametrize("dim,res", [(2, 48), (3, 24)])
 def test_p2g_after_the_sheet_stage_needs_no_second_sort(dim, res):
     """The sheet stage moves particles (at most one radius, d0) and appends the inserted ones
@@ -335,7 +429,8 @@ def test_p2g_after_the_sheet_stage_needs_no_second_sort(dim, res):
     assert p.n > n0, "no insertion to test"
     moved = np.linalg.norm(p.x.to_numpy()[:n0] - x0, axis=1)
     assert 0 < moved.max() <= sim.d0 * (1 + 1e-5)
-    transfer.p2g(p, cs, g, 1.4, False, moved=True, n_sorted=n0)
+    assert cs.n_sorted == n0 and cs.reach() == 1   # declared by the correction
+    transfer.p2g(p, cs, g, 1.4, False)
     got = [a.to_numpy().copy() for a in (g.u, g.uw, g.cmass, g.rho)]
     cs.sort(p, dead=sim._dead)
     sim._dead = 0
