@@ -11,7 +11,7 @@ import math
 
 import taichi as ti
 
-from .funcs import cell_of, inside, ivec3, lin, ncells, sample_velocity, sample_velocity_gradient, w_sharp
+from .funcs import cell_of, ivec3, lin, ncells, sample_velocity, sample_velocity_gradient, w_sharp
 
 STENCIL_REACH = 2       # cells a particle's writes reach along the slab axis (faces and centres)
 SURFACE_RHO = 0.95      # a cell whose B-spline density is below this lies within ~1 cell of the surface
@@ -34,23 +34,16 @@ def _acc_cell(arr: ti.template(), c, val, atomic: ti.template()):
 
 
 @ti.func
-def _face(dim: ti.template(), atomic: ti.template(), affine: ti.template(), a: ti.template(), I, g, vp, cp, mp,
-          h, dx, res, u: ti.template(), uw: ti.template()):
-    ok = True
-    for b in ti.static(range(dim)):
-        if I[b] < 0 or I[b] > res[b] - 1 + (1 if b == a else 0):
-            ok = False
-    if ok:
-        r = (I - g) * dx
-        r2 = r.norm_sqr()
-        if r2 < h * h:
-            wgt = mp * w_sharp(r2, h)
-            va = vp[a]
-            if ti.static(affine):  # APIC (Jiang et al. 2015): the particle's local linear field at the face
-                for b in ti.static(range(dim)):
-                    va += cp[a, b] * r[b]
-            _acc_face(u, I, a, wgt * va, atomic)
-            _acc_face(uw, I, a, wgt, atomic)
+def _face(dim: ti.template(), atomic: ti.template(), affine: ti.template(), a: ti.template(), I, r, r2, vp, cp,
+          mp, h, u: ti.template(), uw: ti.template()):
+    if r2 < h * h:
+        wgt = mp * w_sharp(r2, h)
+        va = vp[a]
+        if ti.static(affine):  # APIC (Jiang et al. 2015): the particle's local linear field at the face
+            for b in ti.static(range(dim)):
+                va += cp[a, b] * r[b]
+        _acc_face(u, I, a, wgt * va, atomic)
+        _acc_face(uw, I, a, wgt, atomic)
 
 
 @ti.func
@@ -58,7 +51,11 @@ def _faces(dim: ti.template(), atomic: ti.template(), affine: ti.template(), xp,
            u: ti.template(), uw: ti.template()):
     """Eq. 11's sharp kernel of support h on the faces it reaches. Loops, not an unrolled stencil:
     the unrolled 3D P2G (3·3³ face blocks and 2³·3³ density blocks) took 312 s to compile on a
-    fresh cache, these loops 4.8 s, for P2G 8 % slower (244 vs 226 ms, 439 k particles, 64³)."""
+    fresh cache, these loops 4.8 s, for P2G 8 % slower (244 vs 226 ms, 439 k particles, 64³). The
+    loops' bounds are clamped to the grid's faces and the squared distance is summed axis by axis
+    as the loops nest, so the innermost face does one subtraction and no bounds test: P2G 1.16×
+    faster on the adaptive drop at 48³ (122 k particles, 105 vs 122 ms), 1.1–1.2× with unit particles
+    only (274 k: 117 vs 137 ms; the crown at 32: 6.2 vs 6.9 ms), the grids bit for bit."""
     hc = h / dx
     for a in ti.static(range(dim)):
         g = xp / dx - 0.5
@@ -66,17 +63,25 @@ def _faces(dim: ti.template(), atomic: ti.template(), affine: ti.template(), xp,
         lo = ti.Vector([0] * dim)
         hi = ti.Vector([0] * dim)
         for b in ti.static(range(dim)):
-            lo[b] = ti.cast(ti.ceil(g[b] - hc), ti.i32)
-            hi[b] = ti.cast(ti.floor(g[b] + hc), ti.i32)
+            lo[b] = ti.max(ti.cast(ti.ceil(g[b] - hc), ti.i32), 0)
+            hi[b] = ti.min(ti.cast(ti.floor(g[b] + hc), ti.i32), res[b] - 1 + (1 if b == a else 0))
         if ti.static(dim == 2):
             for i in range(lo[0], hi[0] + 1):
+                r0 = (i - g[0]) * dx
                 for j in range(lo[1], hi[1] + 1):
-                    _face(dim, atomic, affine, a, ti.Vector([i, j]), g, vp, cp, mp, h, dx, res, u, uw)
+                    r1 = (j - g[1]) * dx
+                    _face(dim, atomic, affine, a, ti.Vector([i, j]), ti.Vector([r0, r1]), r0 * r0 + r1 * r1, vp,
+                          cp, mp, h, u, uw)
         else:
             for i in range(lo[0], hi[0] + 1):
+                r0 = (i - g[0]) * dx
                 for j in range(lo[1], hi[1] + 1):
+                    r1 = (j - g[1]) * dx
+                    s01 = r0 * r0 + r1 * r1
                     for k in range(lo[2], hi[2] + 1):
-                        _face(dim, atomic, affine, a, ti.Vector([i, j, k]), g, vp, cp, mp, h, dx, res, u, uw)
+                        r2 = (k - g[2]) * dx
+                        _face(dim, atomic, affine, a, ti.Vector([i, j, k]), ti.Vector([r0, r1, r2]), s01 + r2 * r2,
+                              vp, cp, mp, h, u, uw)
 
 
 @ti.func
@@ -149,19 +154,27 @@ def _bspline(dim: ti.template(), atomic: ti.template(), xp, mw, dx, res, rho: ti
             g = y / dx - 0.5
             base = ti.cast(ti.floor(g + 0.5), ti.i32) - 1
             fx = g - base
-            for o in range(3 ** dim):
-                I = base
-                wgt = mw
-                q = o
-                for b in ti.static(range(dim)):
-                    k = q % 3
-                    q = q // 3
-                    I[b] += k
-                    f = fx[b]
-                    wgt *= ti.select(k == 0, 0.5 * (1.5 - f) ** 2, ti.select(k == 1, 0.75 - (f - 1.0) ** 2,
-                                                                             0.5 * (f - 0.5) ** 2))
-                if inside(dim, I, res):
-                    _acc_cell(rho, lin(dim, I, res), wgt, atomic)
+            W = ti.Matrix.zero(ti.f32, dim, 3)  # the three weights along each axis, once, not per cell
+            lo = ti.Vector([0] * dim)
+            hi = ti.Vector([0] * dim)
+            for b in ti.static(range(dim)):
+                f = fx[b]
+                W[b, 0] = 0.5 * (1.5 - f) ** 2
+                W[b, 1] = 0.75 - (f - 1.0) ** 2
+                W[b, 2] = 0.5 * (f - 0.5) ** 2
+                lo[b] = ti.max(-base[b], 0)             # the cells inside the grid
+                hi[b] = ti.min(res[b] - 1 - base[b], 2)
+            if ti.static(dim == 2):
+                for k1 in range(lo[1], hi[1] + 1):
+                    for k0 in range(lo[0], hi[0] + 1):
+                        c = lin(dim, base + ti.Vector([k0, k1]), res)
+                        _acc_cell(rho, c, mw * W[0, k0] * W[1, k1], atomic)
+            else:
+                for k2 in range(lo[2], hi[2] + 1):
+                    for k1 in range(lo[1], hi[1] + 1):
+                        for k0 in range(lo[0], hi[0] + 1):  # the old order of the products: bit for bit
+                            c = lin(dim, base + ti.Vector([k0, k1, k2]), res)
+                            _acc_cell(rho, c, mw * W[0, k0] * W[1, k1] * W[2, k2], atomic)
 
 
 @ti.kernel
