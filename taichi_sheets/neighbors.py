@@ -7,9 +7,9 @@ a cell the previous order is kept (a stable sort), so a run is reproducible bit 
 parallel atomic counting.
 """
 
-import taichi as ti
-
 import math
+
+import taichi as ti
 
 from .errors import SortError
 from .funcs import ivec3, lin, unlin

@@ -243,6 +243,9 @@ class Simulation:
                 self._frame_counts["n_split"] += split
         self._preserve_sheets(dt)                                      # Eq. 12, 17–24, §5.2
         with self._stage("p2g"):                                       # Eq. 11 (+ Eq. 15 mass)
+            if self.cells_sort.reach() > 1:                            # moved past P2G's one-cell slab margin
+                self.cells_sort.sort(p, dead=self._dead)               # (radii above Δx: ℓ_max > 8 in 3D)
+                self._dead = 0
             transfer.p2g(p, self.cells_sort, g, prm.p2g_support, self.atomic, level_max=p.level_max,
                          affine=p.affine)
         with self._stage("classify"):

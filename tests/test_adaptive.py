@@ -124,6 +124,23 @@ def test_a_tank_with_adaptive_sampling_stays_at_rest_with_fewer_particles(dim, r
     assert sim.p.n < (0.55 if dim == 2 else 0.8) * n0, (sim.p.n, n0, st["n_per_level"])
 
 
+def test_levels_above_eight_move_particles_past_p2gs_slabs_and_the_solver_sorts_again():
+    """ℓ_max = 27 in 3D: a merged particle's radius, and so the correction's move, reaches 1.5 Δx,
+    past the cell P2G's slabs allow; the solver sorts again before P2G (without, `CellSort.check`
+    refuses) and the tank stays at rest with its mass exact."""
+    scene = load_scene("hydrostatic", 3)
+    sim = Simulation(scene, apply_overrides(SolverParams(), {**ON, "adaptive.level_max": "27"}), res=16)
+    m0 = sim.p.total_mass()
+    top, levels = 0.0, 1
+    for _ in range(12):
+        st = sim.step(0.1)
+        top = max(top, st["max_speed"])
+        levels = max(levels, max(int(k) for k, v in st["n_per_level"].items() if v))
+    assert levels > 8, st["n_per_level"]
+    assert top <= 2e-6, top
+    assert abs(sim.p.total_mass() - m0) <= 1e-6 * m0
+
+
 def test_the_dam_break_front_with_adaptive_sampling_is_within_one_percent_of_without():
     """2D, 12 cells per a, to T = 3, each side the mean of five runs at CFL 0.9 / 0.95 / 1 / 1.05 / 1.1: one
     run's front at this resolution moves by about 1 % with the time step alone (with and without, run by
