@@ -10,7 +10,7 @@ component is, so the sheet is not pushed apart into two layers.
 """
 import taichi as ti
 
-from .funcs import ivec3, row_span, row_span_union, rows_begin, rows_begin_union, w_sharp, w_smooth
+from .funcs import ivec3, row_span, row_span_union, rows_begin, rows_begin_union, sample_nodes, w_sharp, w_smooth
 from .particles import SURFACE, THIN
 
 MAX_STEP = 0.1  # largest relaxation per substep, dt·k: a spring stiffer than 1/dt would overshoot
@@ -106,12 +106,16 @@ def _frame(dim: ti.template(), i, stretch: ti.template(), axes: ti.template(), m
 
 
 @ti.func
-def _limit(dim: ti.template(), f, disp, i, axes: ti.template(), nrm: ti.template(), r_i, xi, dx, res):
+def _limit(dim: ti.template(), colliders: ti.template(), f, disp, i, axes: ti.template(), nrm: ti.template(), r_i,
+           xi, dx, res, solid_phi: ti.template()):
     """No volume from the correction: in a thin sheet the normal component goes, at the surface
     the outward one; before those, within r_i of a domain wall, the component towards it (the wall is a
     mirror plane: the particles' images beyond it would cancel the push that their absence leaves;
     without this, a capillary wave's surface particles were pushed into the walls and a bump grew two
-    cells from each, RMS/a0 0.123 instead of 0.011 at 24 cells per wavelength); then |Δx| ≤ r_i."""
+    cells from each, RMS/a0 0.123 instead of 0.011 at 24 cells per wavelength); within r_i of a static
+    collider (`colliders`), the component into it, for the same reason (its springs have no neighbours
+    inside the solid; advection's push-out would move the particle back, along the collider: a crowded
+    row at every contact); then |Δx| ≤ r_i."""
     for a in ti.static(range(dim)):
         if xi[a] < r_i and disp[a] < 0.0:
             disp[a] = 0.0
@@ -134,6 +138,15 @@ def _limit(dim: ti.template(), f, disp, i, axes: ti.template(), nrm: ti.template
             uu = u.norm_sqr()
             if uu > 1e-12:
                 disp -= disp.dot(u) / uu * u
+    if ti.static(colliders):  # its part ⊥ n, as at a wall: the surface and sheet rules keep holding
+        phi, grad = sample_nodes(dim, solid_phi, xi, dx, res)
+        if phi < r_i:
+            ns = grad.normalized(1e-12)  # out of the solid
+            if disp.dot(ns) < 0.0:
+                u = ns - ns.dot(nv) * nv
+                uu = u.norm_sqr()
+                if uu > 1e-12:
+                    disp -= disp.dot(u) / uu * u
     L = disp.norm()
     if L > r_i:
         disp *= r_i / L
@@ -203,11 +216,12 @@ def _sharp_pair(dim: ti.template(), x: ti.template(), v: ti.template(), m: ti.te
 
 
 @ti.kernel
-def _offsets_pairs(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
+def _offsets_pairs(dim: ti.template(), colliders: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+                   m: ti.types.ndarray(),
                    lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(), axes: ti.types.ndarray(),
                    nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3, dx: ti.f32,
                    d0: ti.f32, dt: ti.f32, k: ti.f32, max_stretch: ti.f32, factor: ti.f32,
-                   dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
+                   solid_phi: ti.types.ndarray(), dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
     """`_offsets` for unit-level particles, two neighbours in the sort (i, i + 1) at a time:
     their spring sums and their velocity re-sampling each in one shared pass (a particle far from
     its partner, at a jump in the sort, goes alone)."""
@@ -238,8 +252,10 @@ def _offsets_pairs(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarra
         else:
             da, db = _springs_pair(dim, False, x, m, Y, Ma, Mb, d0, dx, res, start)
         step = ti.min(dt * k, MAX_STEP)
-        da = _limit(dim, fa, ti.select(m[ia] > 0.0, step, 0.0) * da, ia, axes, nrm, d0, x[ia], dx, res)
-        db = _limit(dim, fb, ti.select(m[ib] > 0.0, step, 0.0) * db, ib, axes, nrm, d0, x[ib], dx, res)
+        da = _limit(dim, colliders, fa, ti.select(m[ia] > 0.0, step, 0.0) * da, ia, axes, nrm, d0, x[ia], dx, res,
+                    solid_phi)
+        db = _limit(dim, colliders, fb, ti.select(m[ib] > 0.0, step, 0.0) * db, ib, axes, nrm, d0, x[ib], dx, res,
+                    solid_phi)
         dxc[ia] = da
         dxc[ib] = db
         h = factor * d0
@@ -263,11 +279,12 @@ def _offsets_pairs(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarra
 
 
 @ti.kernel
-def _offsets(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray(),
+def _offsets(dim: ti.template(), colliders: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(),
+             m: ti.types.ndarray(),
              lvl: ti.types.ndarray(), fl: ti.types.ndarray(), stretch: ti.types.ndarray(),
              axes: ti.types.ndarray(), nrm: ti.types.ndarray(), n: ti.i32, start: ti.types.ndarray(), res: ivec3,
              dx: ti.f32, d0: ti.f32, dt: ti.f32, k: ti.f32, max_stretch: ti.f32, factor: ti.f32,
-             dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
+             solid_phi: ti.types.ndarray(), dxc: ti.types.ndarray(), vnew: ti.types.ndarray()) -> ti.i32:
     """Each particle's Eq. 18 displacement and its velocity re-sampled at the moved position, both
     from the unmoved snapshot (nothing moves before `_apply`), so one pass does both. For any
     levels (merged particles); all-unit runs take `_offsets_pairs`."""
@@ -284,7 +301,7 @@ def _offsets(dim: ti.template(), x: ti.types.ndarray(), v: ti.types.ndarray(), m
             else:
                 disp = _springs(dim, False, False, x, m, lvl, i, xi, r_i, ti.Matrix.identity(ti.f32, dim), d0, dx, res,
                                 start)
-        disp = _limit(dim, f, disp * ti.min(dt * k, MAX_STEP), i, axes, nrm, r_i, xi, dx, res)
+        disp = _limit(dim, colliders, f, disp * ti.min(dt * k, MAX_STEP), i, axes, nrm, r_i, xi, dx, res, solid_phi)
         dxc[i] = disp
         vi = v[i]
         h = factor * r_i
@@ -346,12 +363,12 @@ class Correction:
         d0 = 0.5 * g.dx
         k = self.stiffness(speed)
         if p.level_max == 1:
-            self.moved = _offsets_pairs(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
-                                        cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
-                                        prm.resample_radius, self.dxc, self.vnew)
+            self.moved = _offsets_pairs(self.dim, g.has_solids, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes,
+                                        nrm, p.n, cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
+                                        prm.resample_radius, g.solid_phi, self.dxc, self.vnew)
         else:
-            self.moved = _offsets(self.dim, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm, p.n,
-                                  cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
-                                  prm.resample_radius, self.dxc, self.vnew)
+            self.moved = _offsets(self.dim, g.has_solids, p.x, p.v, p.m, p.level, p.flags, p.stretch, p.axes, nrm,
+                                  p.n, cells.start, g.res3, g.dx, d0, dt, k, prm.max_stretch,
+                                  prm.resample_radius, g.solid_phi, self.dxc, self.vnew)
         _apply(self.dim, p.x, p.v, p.n, self.dxc, self.vnew, g.res3, g.dx, 0.1 * g.dx)
         cells.moved_by(d0 * p.level_max ** (1.0 / self.dim), "the position correction")  # |Δx| ≤ r_i (_limit)

@@ -51,6 +51,7 @@ class Grid:
     def _rasterise(self, solids):
         dim, dx, res = self.dim, self.dx, np.array(self.res)
         shapes = [s.shape for s in solids]
+        self.has_solids = bool(shapes)  # kernels that test solid_phi compile that test only where there are
         axes = [np.arange(r + 1) * dx for r in res]
         nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
         # colliders only: the domain walls are planes, clamped exactly in advection (a distance

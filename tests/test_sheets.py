@@ -22,8 +22,8 @@ DX = 0.01
 D0 = 0.5 * DX
 
 
-def analysed(x, v=None, res=24, dim=3, params=SheetParams()):
-    grid = Grid(dim, (res,) * dim, DX)
+def analysed(x, v=None, res=24, dim=3, params=SheetParams(), solids=()):
+    grid = Grid(dim, (res,) * dim, DX, solids)
     p = Particles(dim, 2 * len(x) + 64)
     p.add(x, np.zeros_like(x) if v is None else v)
     cells = CellSort(dim, grid.res, DX)
@@ -102,11 +102,11 @@ def _gap_sheet(sign):
     return x, v, c
 
 
-def _corrected(x, level_max=1):
+def _corrected(x, level_max=1, solids=()):
     """One position correction at the largest relaxation step (dt·k = 0.1) on analysed particles:
     the displacements, and the analysed state before the move."""
     from taichi_sheets.correction import Correction
-    p, cells, sh = analysed(x)
+    p, cells, sh = analysed(x, solids=solids)
     before = p.numpy()
     nrm = sh.aniso.nrm.to_numpy()[: p.n]
     p.level_max = level_max  # > 1 takes the general (per-pair tested) spring loop
@@ -174,6 +174,26 @@ def test_the_correction_pushes_no_particle_into_a_domain_wall():
         assert near.sum() >= 50
         assert dxc[near, a].min() >= -1e-6 * D0, (a, dxc[near, a].min())     # nothing into the wall
         assert np.abs(dxc[near, 2]).max() > 1e-3 * D0                      # along it they still move
+    assert np.abs(dxc).max() > 1e-2 * D0
+
+
+@pytest.mark.parametrize("level_max", [1, 2])
+def test_the_correction_pushes_no_particle_into_a_collider(level_max):
+    """A jittered block resting on a box collider in mid-domain: within r of the box, the component of
+    the correction into it goes (as at a domain wall), the rest stays; both spring loops (unit
+    particles in pairs, and the general one)."""
+    from taichi_sheets.scene import Solid
+    from taichi_sheets.shapes import Box
+    box = Box((4 * DX, 4 * DX, 4 * DX), (20 * DX, 8 * DX, 20 * DX))
+    rng = np.random.default_rng(3)
+    x = lattice(10, D0, [12 * DX, 8 * DX + 5 * D0, 12 * DX])
+    x += rng.uniform(-0.3 * D0, 0.3 * D0, x.shape)
+    x[:, 1] = np.maximum(x[:, 1], 8 * DX + 0.05 * D0)     # none inside the box
+    dxc, before, _ = _corrected(x, level_max, solids=[Solid(box)])
+    near = before["x"][:, 1] < 8 * DX + D0                # within r = d0 of the box's top (its normal: +y)
+    assert near.sum() >= 50
+    assert dxc[near, 1].min() >= -1e-6 * D0, dxc[near, 1].min()   # nothing into the collider
+    assert np.abs(dxc[near][:, [0, 2]]).max() > 1e-3 * D0         # along it they still move
     assert np.abs(dxc).max() > 1e-2 * D0
 
 
