@@ -10,6 +10,7 @@ import taichi as ti
 
 from . import advect as advection
 from . import adaptive, backend, bubbles, extrapolate, forces, stokes, surface_tension, transfer, viscosity
+from .anisotropy import Anisotropy
 from .config import SolverParams
 from .correction import Correction
 from .emitters import NozzleSource
@@ -19,7 +20,6 @@ from .neighbors import CellSort
 from .particles import ATTRS, DEAD, EMITTED, LIQUID_SHIFT, Particles
 from .pressure import PressureSolver
 from .scene import Scene
-from .anisotropy import Anisotropy
 from .sheets import Sheets
 from .shapes import union_sdf
 
